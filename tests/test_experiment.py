@@ -217,6 +217,8 @@ def test_cli_smoke(tmp_path):
     assert (out / "results.csv").read_text().count("\n") == 1 + 2 * 2 * 2
     spec = json.loads((out / "spec.json").read_text())
     assert spec["options"]["learner"]["fqi_iterations"] == 5 and spec["budget"] == 110
+    table = (out / "table.md").read_text()
+    assert "| trajectories | regular − adaptive ε=0.2 |" in table and "\n| 100 | " in table
 
 
 def test_cli_modes_times_epsilons(tmp_path):
@@ -255,6 +257,28 @@ def test_markdown_table(tiny_result):
     assert len(lines) == 2 + 2 + 2
 
 
+def test_paired_differences_match_by_run():
+    def run(method, eps, i, points):
+        return ex.RunResult("gw25", method, eps, i, 0, points, [0.0] * len(points), 1.0)
+
+    runs = [
+        run("adaptive", 0.2, 0, [(100, 0.5), (200, 0.9)]),
+        run("adaptive", 0.2, 1, [(100, 0.1), (200, 0.4)]),
+        run("adaptive", 0.2, 2, [(100, 0.3)]),  # no partner: left out
+        run("regular", None, 0, [(100, 0.2), (200, 0.3)]),
+        run("regular", None, 1, [(100, 0.2), (200, 0.2)]),
+    ]
+    (n1, m1, se1, k1), (n2, m2, se2, k2) = ex.paired_differences(
+        runs, ("adaptive", 0.2), ("regular", None), [100, 200]
+    )
+    assert (n1, k1, n2, k2) == (100, 2, 200, 2)
+    np.testing.assert_allclose([m1, m2], [0.1, 0.4])  # (0.3 - 0.1) / 2, (0.6 + 0.2) / 2
+    np.testing.assert_allclose([se1, se2], [0.2, 0.2])  # std(ddof=1) / sqrt(2)
+    table = ex.markdown_paired(runs, [("regular", None), ("adaptive", 0.2)], [100, 200])
+    assert table.splitlines()[0] == "| trajectories | adaptive ε=0.2 − regular |"
+    assert table.splitlines()[3] == "| 200 | +0.400 ± 0.200 |"
+
+
 def test_cli_aggregates_existing_csv(tiny_result, tmp_path):
     ex.write_results(tiny_result, tmp_path / "a")
     out = tmp_path / "b"
@@ -283,6 +307,78 @@ def test_cli_aggregates_existing_csv(tiny_result, tmp_path):
     (curve,) = json.loads((out / "summary.json").read_text())["curves"]
     assert curve["mode"] == "regular" and curve["runs"] == 1
     assert curve["mean"] == [s for _, s in runs_of(tiny_result, "regular")[0].points]
+
+
+def test_reuse_runs_only_the_missing_ones(tiny_result, tmp_path):
+    """Runs of an earlier folder are taken as they are; the result equals a fresh run."""
+    first = ex.run_experiment(tiny_spec(runs=1), jobs=1)
+    ex.write_results(first, tmp_path / "one")
+    spec = tiny_spec()  # 2 runs per curve
+    reused = ex.reusable_runs(spec, tmp_path / "one")
+    assert sorted((r.method, r.run) for r in reused) == [("adaptive", 0), ("regular", 0)]
+    ran = []
+    grown = ex.run_experiment(spec, jobs=1, progress=ran.append, reuse=reused)
+    assert sorted((r.method, r.run) for r in ran) == [("adaptive", 1), ("regular", 1)]
+    assert [(r.method, r.run) for r in grown.runs] == [(r.method, r.run) for r in tiny_result.runs]
+    assert [r.points for r in grown.runs] == [r.points for r in tiny_result.runs]
+    # Fewer runs than the folder holds: only those below spec.runs.
+    assert ex.reusable_runs(tiny_spec(runs=1, curves=[("regular", None)]), tmp_path / "one") == [
+        r for r in reused if r.method == "regular"
+    ]
+
+
+def test_reuse_refuses_another_experiment(tmp_path):
+    ex.write_results(ex.run_experiment(tiny_spec(runs=1, budget=110), jobs=1), tmp_path / "a")
+    with pytest.raises(ValueError, match="budget 110 there, 120 here"):
+        ex.reusable_runs(tiny_spec(), tmp_path / "a")
+    other = tiny_spec(budget=110, options={**TINY, "n_eval": 30})
+    with pytest.raises(ValueError, match="options"):
+        ex.reusable_runs(other, tmp_path / "a")
+    with pytest.raises(ValueError, match="no spec.json"):
+        ex.reusable_runs(tiny_spec(), tmp_path / "nothing")
+    (tmp_path / "a" / "spec.json").write_text("{not json")
+    with pytest.raises(ValueError, match="not readable JSON"):
+        ex.reusable_runs(tiny_spec(), tmp_path / "a")
+    r = ex.read_csv(tmp_path / "a" / "results.csv")[0]
+    r.seed += 1
+    with pytest.raises(ValueError, match="seed"):
+        ex.run_experiment(tiny_spec(runs=1), reuse=[r])
+
+
+def test_cli_reuse_continues_into_the_same_folder(tmp_path):
+    """--reuse DIR --out DIR: the earlier runs stay (also in partial.csv), the rest are run."""
+    out = tmp_path / "exp"
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+
+    def cli(*extra):
+        args = ["--world", "gw25", "--mode", "adaptive", "regular", "--epsilon", "0.2",
+                "--budget", "110", "--eval-every", "10", "--seed", "3", "--fqi-iterations",
+                "5", "--n-eval", "20", "--quiet", "--no-plot", "--out", str(out),
+                *extra]  # fmt: skip
+        return subprocess.run(
+            [sys.executable, str(ROOT / "scripts" / "lib" / "experiment.py"), *args],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=300,
+        )
+
+    r = cli("--runs", "1")
+    assert r.returncode == 0, r.stderr
+    (out / "results.csv").rename(out / "partial.csv")  # as an interrupted experiment leaves it
+    before = (out / "partial.csv").read_text()
+    r = cli("--runs", "2", "--n-eval", "30", "--reuse", str(out))
+    assert r.returncode == 2 and "options" in r.stderr and "there" in r.stderr
+    assert (out / "partial.csv").read_text() == before  # nothing lost by the refusal
+    r = cli("--runs", "2", "--reuse", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "reusing 2 finished runs" in r.stdout
+    partial = (out / "partial.csv").read_text()
+    assert partial.startswith(before)  # the reused runs first, unchanged
+    runs = {(x.method, x.run): x for x in ex.read_csv(out / "results.csv")}
+    assert sorted(runs) == [("adaptive", 0), ("adaptive", 1), ("regular", 0), ("regular", 1)]
+    for x in ex.read_csv(tmp_path / "exp" / "partial.csv")[:2]:
+        assert runs[(x.method, x.run)].points == x.points
 
 
 @pytest.mark.ros

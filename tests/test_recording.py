@@ -118,6 +118,37 @@ def test_a_crash_costs_nothing_committed_and_the_next_writer_completes_the_file(
     assert len(observations) == sum(len(t) for t in trajectories)
 
 
+@pytest.mark.parametrize("interval", [0.0, 3600.0])
+def test_lagging_metadata_costs_no_trajectory(tmp_path, monkeypatch, interval):
+    """metadata.yaml is rewritten at most every METADATA_INTERVAL s; a crash loses nothing."""
+    import yaml
+
+    import gdpsr_agent.recording as recording
+
+    monkeypatch.setattr(recording, "METADATA_INTERVAL", interval)
+    trajectories = some_trajectories(7)
+    w = record(tmp_path / "bag", trajectories, close=False)
+    meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())
+    custom = meta["rosbag2_bagfile_information"]["custom_data"]
+    assert int(custom["gdpsr.trajectories"]) == (7 if interval == 0.0 else 0)
+    assert meta["rosbag2_bagfile_information"]["relative_file_paths"] == ["bag_0.mcap"]
+    crashed = tmp_path / "crashed"
+    shutil.copytree(tmp_path / "bag", crashed)  # what is on disk if the process dies now
+    contents = read_bag(crashed)
+    assert all(same(a, b) for a, b in zip(contents.trajectories, trajectories, strict=True))
+    assert len(contents.trajectories) == 7 and contents.unfinished == ["bag_0.mcap"]
+    w2 = BagWriter(crashed)  # repairs the file; its metadata is current at once
+    assert w2.n_trajectories == 7
+    custom = yaml.safe_load((crashed / "metadata.yaml").read_text())
+    assert int(custom["rosbag2_bagfile_information"]["custom_data"]["gdpsr.trajectories"]) == 7
+    w2.close()
+    w.flush()  # an explicit flush and close write the metadata whatever the interval
+    custom = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())
+    assert int(custom["rosbag2_bagfile_information"]["custom_data"]["gdpsr.trajectories"]) == 7
+    w.close()
+    assert len(read_bag(tmp_path / "bag").trajectories) == 7
+
+
 @pytest.mark.parametrize("damage", ["truncate", "flip", "metadata", "missing_file", "cut_tail"])
 def test_damaged_bags_are_refused_and_left_untouched(tmp_path, damage):
     record(tmp_path / "bag", some_trajectories(8))

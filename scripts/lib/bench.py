@@ -82,11 +82,18 @@ def bench_fqi(args) -> dict:
     keep = np.all(np.isfinite(s), axis=1) & np.all(np.isfinite(s2), axis=1)
     data = (s[keep], a[keep], r[keep], s2[keep], term[keep])
     out = {"trajectories": args.fqi_trajectories, "tuples": int(keep.sum())}
-    for mode in ("frozen", "refit"):
+    # The default frozen FQI (10 growing iterations), refitting, and frozen with 5 growing
+    # iterations (the speed lever left: it bounds the ratio at about iterations / 5).
+    variants = {"frozen": ("frozen", 10), "refit": ("refit", 10), "frozen_grow5": ("frozen", 5)}
+    for key, (mode, grow) in variants.items():
         times, succ, iters = [], [], []
         for rep in range(args.fqi_repeats):
             fqi = FittedQIteration(
-                pomdp.n_actions, n_iterations=100, mode=mode, random_state=args.seed + rep
+                pomdp.n_actions,
+                n_iterations=100,
+                mode=mode,
+                grow_iterations=grow,
+                random_state=args.seed + rep,
             )
             t0 = time.perf_counter()
             fqi.fit(*data)
@@ -95,27 +102,27 @@ def bench_fqi(args) -> dict:
             succ.append(
                 evaluate(pomdp, lr.model_, fqi.export(), args.fqi_episodes, seed=10_000 + rep)
             )
-        out[mode] = {
+        out[key] = {
             "seconds": float(np.median(times)),
             "iterations": int(np.median(iters)),
             "success": float(np.mean(succ)),
         }
         say(
-            f"[fqi] {mode:6s}: {out[mode]['seconds']:.2f} s per plan "
-            f"({out[mode]['iterations']} iterations), success {out[mode]['success']:.3f} "
+            f"[fqi] {key:12s}: {out[key]['seconds']:.2f} s per plan "
+            f"({out[key]['iterations']} iterations), success {out[key]['success']:.3f} "
             f"over {args.fqi_repeats} x {args.fqi_episodes} episodes"
         )
-    out["ratio"] = out["refit"]["seconds"] / out["frozen"]["seconds"]
-    out["success_gap"] = out["frozen"]["success"] - out["refit"]["success"]
-    se = np.sqrt(
-        sum(v["success"] * (1 - v["success"]) for v in (out["frozen"], out["refit"]))
-        / (args.fqi_repeats * args.fqi_episodes)
-    )
-    out["success_gap_se"] = float(se)
-    say(
-        f"[fqi] refit / frozen = {out['ratio']:.1f}x; success gap "
-        f"{out['success_gap']:+.3f} (s.e. {se:.3f})"
-    )
+    n_episodes = args.fqi_repeats * args.fqi_episodes
+    for suffix, key in (("", "frozen"), ("_grow5", "frozen_grow5")):
+        a, b = out[key], out["refit"]
+        out["ratio" + suffix] = b["seconds"] / a["seconds"]
+        out["success_gap" + suffix] = a["success"] - b["success"]
+        se = np.sqrt(sum(v["success"] * (1 - v["success"]) for v in (a, b)) / n_episodes)
+        out["success_gap_se" + suffix] = float(se)
+        say(
+            f"[fqi] refit / {key} = {out['ratio' + suffix]:.1f}x; success gap "
+            f"{out['success_gap' + suffix]:+.3f} (s.e. {se:.3f})"
+        )
     return out
 
 
@@ -260,7 +267,9 @@ def bench_ros(args) -> dict:
         "the agent's first status), success "
         f"{ros.points[-1][1] if ros.points else float('nan'):.2f}"
     )
-    rate = _dds_steps(args, out_dir / "steps")
+    rate = _dds_steps(args, out_dir / "steps", record=True)
+    plain = _dds_steps(args, out_dir / "steps-off", record=False)
+    rate.update({f"{k}_no_recording": v for k, v in plain.items()})
     out = {
         "budget": args.ros_budget,
         "in_process_seconds": local.seconds,
@@ -274,13 +283,18 @@ def bench_ros(args) -> dict:
     }
     say(
         f"[ros] ROS / in-process = {out['ratio']:.2f}x; env<->agent "
-        f"{rate['steps_per_second']:.0f} steps/s over DDS"
+        f"{rate['steps_per_second']:.0f} steps/s over DDS recording the bag, "
+        f"{rate['steps_per_second_no_recording']:.0f} steps/s without"
     )
     return out
 
 
-def _dds_steps(args, run_dir: Path) -> dict:
-    """Env <-> agent steps per second while the agent acts at random (regular mode)."""
+def _dds_steps(args, run_dir: Path, record: bool) -> dict:
+    """Env <-> agent steps per second while the agent acts at random (regular mode).
+
+    ``record``: the agent records its bag (the default whenever ``checkpoint_dir`` is set, as
+    here), or ``bag_path:=off``.
+    """
     from demo import Watcher, write_params
     from launcher import Launch
 
@@ -302,6 +316,7 @@ def _dds_steps(args, run_dir: Path) -> dict:
         fqi_iterations=1,
         sync_learning=False,  # the DDS loop itself: acting never waits for learning,
         first_batch=n,  # and no learning thread competes for the interpreter in the window
+        bag_path="" if record else "off",
     )
     params = run_dir / "params.yaml"
     write_params(params, ns, run_dir)
@@ -329,9 +344,10 @@ def _dds_steps(args, run_dir: Path) -> dict:
     finally:
         launch.stop_all()
         watcher.close()
-    # Acting only: from the 10th to the n-th completed episode (nothing is learned before the
-    # budget: first_batch = n).
-    window = [x for x in seen if 10 <= x[2] <= n]
+    # Acting only: from the 10th completed episode to the last status before the n-th (nothing
+    # is learned before the budget: first_batch = n; statuses counting n episodes may come
+    # after the plan at the budget, and would put its time in the window).
+    window = [x for x in seen if 10 <= x[2] < n]
     if len(window) < 2:
         return {"steps_per_second": float("nan"), "steps_measured": 0}
     (ta, a0, _), (tb, a1, _) = window[0], window[-1]
@@ -592,10 +608,11 @@ def write_markdown(path: Path, res: dict, args) -> None:
             f"| learning run through the ROS nodes vs in-process ({r['budget']} traj.) | "
             f"≤ 1.5× | {r['ratio']:.2f}× | {'yes' if r['ratio'] <= 1.5 else 'no'} |"
         )
+        rec, off = r["steps_per_second"], r.get("steps_per_second_no_recording", float("nan"))
         L.append(
             f"| env↔agent steps/s over DDS (loopback) | ≥ 1000/s | "
-            f"{_fmt(r['steps_per_second'], '.0f')}/s | "
-            f"{'yes' if r['steps_per_second'] >= 1000 else 'no'} |"
+            f"{_fmt(rec, '.0f')}/s recording the bag, {_fmt(off, '.0f')}/s not | "
+            f"{'yes' if rec >= 1000 else 'no'} / {'yes' if off >= 1000 else 'no'} |"
         )
     if "fig2" in res:
         g = res["fig2"]
@@ -642,6 +659,14 @@ def write_markdown(path: Path, res: dict, args) -> None:
             f"{f['frozen']['success']:.3f} |",
             f"| refit | {f['refit']['seconds']:.2f} | {f['refit']['iterations']} | "
             f"{f['refit']['success']:.3f} |",
+        ]
+        if "frozen_grow5" in f:
+            g5 = f["frozen_grow5"]
+            L.append(
+                f"| frozen, 5 growing iterations | {g5['seconds']:.2f} | {g5['iterations']} | "
+                f"{g5['success']:.3f} |"
+            )
+        L += [
             "",
             f"Ratio {f['ratio']:.1f}×; success difference {f['success_gap']:+.3f} (standard "
             f"error {f['success_gap_se']:.3f}). The ratio is bounded by the iteration counts: "
@@ -649,6 +674,16 @@ def write_markdown(path: Path, res: dict, args) -> None:
             "the speed-up is at most about iterations/10 plus the cheap leaf refreshes.",
             "",
         ]
+        if "frozen_grow5" in f:
+            L += [
+                f"With 5 growing iterations (`grow_iterations:=5`, not the default): "
+                f"{f['ratio_grow5']:.1f}×, success difference to refit "
+                f"{f['success_gap_grow5']:+.3f} (standard error "
+                f"{f['success_gap_se_grow5']:.3f}) on this one data set. Whole learning runs "
+                "with it are compared in EXPERIMENTS.md (*Ablation: growing iterations*); the "
+                "default stays 10.",
+                "",
+            ]
     if "brand" in res:
         b = res["brand"]
         L += [
@@ -702,8 +737,14 @@ def write_markdown(path: Path, res: dict, args) -> None:
             f"Env↔agent steps over DDS on loopback while the agent acts at random (regular "
             f"mode, no planning in the window): {r.get('steps_measured', 0)} steps in "
             f"{_fmt(r.get('steps_seconds'), '.1f')} s = "
-            f"**{_fmt(r['steps_per_second'], '.0f')} steps/s** (one action message and one "
-            "observation message per step, request/answer in lockstep).",
+            f"**{_fmt(r['steps_per_second'], '.0f')} steps/s** with the agent recording its "
+            "bag (the default whenever `checkpoint_dir` is set: every trajectory's chunk "
+            "flushed and fsynced), and "
+            f"{r.get('steps_measured_no_recording', 0)} steps in "
+            f"{_fmt(r.get('steps_seconds_no_recording'), '.1f')} s = "
+            f"**{_fmt(r.get('steps_per_second_no_recording'), '.0f')} steps/s** with "
+            "`bag_path:=off` (one action message and one observation message per step, "
+            "request/answer in lockstep).",
             "",
         ]
     if "fig2" in res:

@@ -98,6 +98,8 @@ def write_params(path: Path, args: argparse.Namespace, run_dir: Path) -> None:
     }
     if getattr(args, "first_batch", None):
         params["/**/gdpsr_agent"]["ros__parameters"]["first_batch"] = int(args.first_batch)
+    if getattr(args, "bag_path", None):  # default: <checkpoint_dir>/bag; "off": no recording
+        params["/**/gdpsr_agent"]["ros__parameters"]["bag_path"] = str(args.bag_path)
     path.write_text(yaml.safe_dump(params, sort_keys=False))
 
 

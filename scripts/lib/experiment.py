@@ -83,6 +83,15 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="run nothing: aggregate and plot the runs of these results.csv files "
         "that match the experiment (world, curves, run index < --runs)",
     )
+    p.add_argument(
+        "--reuse",
+        type=Path,
+        nargs="+",
+        metavar="DIR",
+        help="take the runs already in these output folders (same world, budget, "
+        "evaluation period, seed and options) and run only the missing ones: "
+        "e.g. grow 20 runs to 100 with --runs 100 --reuse DIR",
+    )
     p.add_argument("--title", help="plot title")
     p.add_argument("--out", type=Path, help="output folder (default runs/experiment-<time>)")
     p.add_argument("--no-plot", action="store_true", help="do not write curves.png")
@@ -92,6 +101,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         p.error("--jobs must be a positive number or -1")
     if args.scheduler and args.through_ros:
         p.error("--scheduler and --through-ros exclude each other")
+    if args.reuse and (args.through_ros or args.from_csv):
+        p.error("--reuse goes with in-process runs only (not --through-ros or --from-csv)")
     return args
 
 
@@ -241,6 +252,12 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as error:
         print(f"scripts/experiment: error: {error}", file=sys.stderr)
         return 2
+    try:
+        reuse = [r for folder in args.reuse or () for r in ex.reusable_runs(spec, folder)]
+    except ValueError as error:
+        print(f"scripts/experiment: error: --reuse: {error}", file=sys.stderr)
+        return 2
+    reuse = list({(r.method, r.epsilon, r.run): r for r in reuse}.values())
     out = (args.out or ROOT / "runs" / time.strftime("experiment-%Y%m%d-%H%M%S")).resolve()
     out.mkdir(parents=True, exist_ok=True)
     how = (
@@ -253,7 +270,12 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"experiment: {spec.world}, curves {spec.curves}, {spec.runs} runs x {spec.budget} "
         f"trajectories (eval every {spec.eval_every}), seed {spec.seed}, {how}\n"
-        f"output: {out}",
+        + (
+            f"reusing {len(reuse)} finished runs from {', '.join(map(str, args.reuse))}\n"
+            if args.reuse
+            else ""
+        )
+        + f"output: {out}",
         flush=True,
     )
     (out / "spec.json").write_text(json.dumps(dataclasses.asdict(spec), indent=2) + "\n")
@@ -273,11 +295,14 @@ def main(argv: list[str] | None = None) -> int:
     elif args.through_ros:
         result = run_through_ros(spec, out, args.quiet)
     else:
-        # Finished runs are appended to partial.csv as they arrive, so an interrupted
-        # experiment can still be aggregated (--from-csv DIR/partial.csv).
+        # Finished runs are appended to partial.csv as they arrive (the reused ones first), so
+        # an interrupted experiment can still be aggregated or continued (--reuse DIR).
         with open(out / "partial.csv", "w", newline="") as partial:
             writer = csv.writer(partial)
             writer.writerow(ex.CSV_FIELDS)
+            for run in reuse:
+                writer.writerows(ex.csv_rows(run))
+            partial.flush()
 
             def save(run: ex.RunResult) -> None:
                 writer.writerows(ex.csv_rows(run))
@@ -289,6 +314,7 @@ def main(argv: list[str] | None = None) -> int:
                 scheduler=args.scheduler,
                 progress=not args.quiet,
                 on_result=save,
+                reuse=reuse,
             )
     paths = ex.write_results(result, out)
     if not args.no_plot:
@@ -305,7 +331,13 @@ def main(argv: list[str] | None = None) -> int:
             )
             plot_epsilon_sweep(out / "epsilon.png", curves, result.oracle, at, title)
     print_table(result)
-    (out / "table.md").write_text(ex.markdown_table(result.summary()) + "\n")
+    table = ex.markdown_table(result.summary())
+    if len(spec.curves) > 1:  # differences to the first curve, paired by run (same seeds)
+        top = max(max(c["trajectories"]) for c in result.summary()["curves"])
+        at = list(range(100, top + 1, 100)) or [top]
+        table += "\n\nPaired by run, mean ± standard error:\n\n"
+        table += ex.markdown_paired(result.runs, spec.curves, at)
+    (out / "table.md").write_text(table + "\n")
     print(
         f"\n{len(result.runs)} runs in {result.seconds:.1f} s; results: {paths['csv']}, "
         f"{paths['summary']}" + ("" if args.no_plot else f", {out / 'curves.png'}")

@@ -270,15 +270,16 @@ class AgentNode(EpisodeNode):
         # The bag also carries the statuses (and, with publish_markers, the visual topics), so a
         # recorded run replays in scripts/watch --bag, Foxglove or RViz.
         self._markers.record = self.record_message
-        self.create_subscription(
-            EnvStatus,
-            itf.ENV_STATUS_TOPIC,
-            lambda msg: self.record_message(
-                self.resolve_topic_name(itf.ENV_STATUS_TOPIC), "gdpsr_msgs/msg/EnvStatus", msg
-            ),
-            itf.LATCHED_QOS,
-            callback_group=self._service_group,
-        )
+        if self.bag_path is not None:  # env/status is only listened to for the bag
+            self.create_subscription(
+                EnvStatus,
+                itf.ENV_STATUS_TOPIC,
+                lambda msg: self.record_message(
+                    self.resolve_topic_name(itf.ENV_STATUS_TOPIC), "gdpsr_msgs/msg/EnvStatus", msg
+                ),
+                itf.LATCHED_QOS,
+                callback_group=self._service_group,
+            )
 
     # ---- resume and recording ---------------------------------------------------------------
     def _resume_sources(self) -> None:
@@ -594,6 +595,8 @@ class AgentNode(EpisodeNode):
         It reaches the disk with the next completed trajectory. A message that cannot be
         written is counted and logged; the trajectories' recording goes on.
         """
+        if self.bag_path is None:  # this node never records
+            return
         with self._lock:
             if self.recorder is None:  # not open yet: keep the latest (latched map, status)
                 self._before_recording[topic] = (msg_type, msg)

@@ -40,20 +40,9 @@ from pathlib import Path
 import numpy as np
 
 from gdpsr_agent.experiment import register_method, register_preset
+from gdpsr_agent.learner import FQI_PARAM_NAMES
 
 __all__ = ["first_reaching", "plot_figure", "world_variant"]
-
-#: Keyword arguments of GoalDirectedLearner that the rivals share.
-_SHARED_FQI = (
-    "gamma",
-    "fqi_iterations",
-    "n_estimators",
-    "min_samples_split",
-    "fqi_mode",
-    "grow_iterations",
-    "tol",
-    "fqi_window",
-)
 
 
 def world_variant(spec: dict):
@@ -113,7 +102,7 @@ def _rival_method(kind: str, window: int = 1):
         from gdpsr_agent.rivals import make_rival
 
         kwargs = _learner_kwargs(options)
-        params = {k: kwargs[k] for k in (*_SHARED_FQI, "epsilon") if k in kwargs}
+        params = {k: kwargs[k] for k in (*FQI_PARAM_NAMES, "epsilon") if k in kwargs}
         learner = make_rival(kind, world, window=window, **params)
         return run_learning(
             world, learner, int(budget), int(eval_every), seed=seed, **_schedule(options)

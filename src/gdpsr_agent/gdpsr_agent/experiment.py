@@ -511,6 +511,7 @@ def run_experiment(
     progress: bool | Callable[[RunResult], None] = False,
     oracle: dict | None = None,
     on_result: Callable[[RunResult], None] | None = None,
+    reuse: Iterable[RunResult] = (),
 ) -> ExperimentResult:
     """Run every curve x run of ``spec``, locally (joblib processes) or on a Dask cluster.
 
@@ -528,6 +529,10 @@ def run_experiment(
         Oracle values to use instead of computing them.
     on_result : callable, optional
         Called with every RunResult as it arrives (e.g. to save partial results).
+    reuse : iterable of RunResult, optional
+        Runs of this experiment done earlier (see :func:`reusable_runs`): the tasks they
+        answer are not run again, and they take their place in the result. A run is the same
+        bit for bit wherever and whenever it executes, so 20 runs can be grown to 100.
 
     Returns
     -------
@@ -539,7 +544,16 @@ def run_experiment(
     for name, _ in spec.curves:
         get_method(name)
     load_problem(spec.world)  # fail early on a bad world
-    tasks = spec.tasks()
+    all_tasks = spec.tasks()
+    done: dict[tuple, RunResult] = {}
+    for r in reuse:
+        if r.world != spec.world or r.seed != spec.seed:
+            raise ValueError(
+                f"run {r.method} eps={r.epsilon} #{r.run} is of world {r.world!r} seed {r.seed},"
+                f" not of this experiment ({spec.world!r}, seed {spec.seed})"
+            )
+        done[(r.method, r.epsilon, r.run)] = r
+    tasks = [t for t in all_tasks if (t.method, t.epsilon, t.run) not in done]
     t0 = time.perf_counter()
     bar = None
     if progress is True:
@@ -547,7 +561,6 @@ def run_experiment(
 
         bar = tqdm(total=len(tasks), unit="run", desc=f"{spec.world}", dynamic_ncols=True)
     source = _iterate_dask(tasks, scheduler) if scheduler else _iterate_local(tasks, int(jobs))
-    done: dict[tuple, RunResult] = {}
     try:
         for result in source:
             done[(result.method, result.epsilon, result.run)] = result
@@ -565,7 +578,7 @@ def run_experiment(
     finally:
         if bar is not None:
             bar.close()
-    runs = [done[(t.method, t.epsilon, t.run)] for t in tasks]
+    runs = [done[(t.method, t.epsilon, t.run)] for t in all_tasks]
     if oracle is None:
         oracle = oracle_values(spec.world)
     return ExperimentResult(spec, runs, oracle, time.perf_counter() - t0)
@@ -603,6 +616,45 @@ def csv_rows(r: RunResult) -> list[list]:
     return [
         [r.world, r.method, eps, r.run, r.seed, n, f"{s:.6g}", f"{w:.4f}"]
         for (n, s), w in zip(r.points, r.elapsed, strict=True)
+    ]
+
+
+def reusable_runs(spec: ExperimentSpec, folder: Path | str) -> list[RunResult]:
+    """The runs of an earlier output folder that belong to ``spec`` (for ``reuse=``).
+
+    ``folder`` holds ``spec.json`` and ``results.csv`` (or, from an interrupted experiment,
+    ``partial.csv``). Its experiment must match ``spec`` in world, budget, evaluation period,
+    seed and options -- otherwise its runs would be other runs under the same names, and a
+    ValueError says which field differs. Of its runs, those of ``spec``'s curves with a run
+    index below ``spec.runs`` are returned.
+
+    """
+    folder = Path(folder)
+    spec.validate()
+    spec_path = folder / "spec.json"
+    csv_path = folder / "results.csv"
+    if not csv_path.is_file():
+        csv_path = folder / "partial.csv"
+    if not spec_path.is_file() or not csv_path.is_file():
+        raise ValueError(f"{folder} holds no spec.json and results.csv (or partial.csv)")
+    try:
+        earlier = json.loads(spec_path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ValueError(f"{spec_path} is not readable JSON: {error}") from None
+    if not isinstance(earlier, dict):
+        raise ValueError(f"{spec_path} does not hold an experiment spec")
+    mine = json.loads(json.dumps(dataclasses.asdict(spec)))
+    for key in ("world", "budget", "eval_every", "seed", "options"):
+        if earlier.get(key) != mine[key]:
+            raise ValueError(
+                f"{folder} is another experiment: {key} {earlier.get(key)!r} there, "
+                f"{mine[key]!r} here"
+            )
+    wanted = set(spec.curves)
+    return [
+        r
+        for r in read_csv(csv_path)
+        if r.world == spec.world and (r.method, r.epsilon) in wanted and r.run < spec.runs
     ]
 
 
@@ -653,6 +705,63 @@ def markdown_table(summary: dict, at: Sequence[int] | None = None) -> str:
     o = summary["oracle"]
     lines.append("| POMDP optimum | | " + " | ".join(f"{o['pomdp']:.3f}" for _ in at) + " | |")
     lines.append("| MDP bound | | " + " | ".join(f"{o['mdp']:.3f}" for _ in at) + " | |")
+    return "\n".join(lines)
+
+
+def paired_differences(
+    runs: Iterable[RunResult], a: tuple, b: tuple, at: Sequence[int]
+) -> list[tuple[int, float, float, int]]:
+    """Success of curve ``a`` minus curve ``b``, run by run, at the given trajectory counts.
+
+    Run ``r`` of every curve of an experiment starts from the same seed (the same first
+    batch), so the paired difference has a much smaller spread than the two curves.
+
+    Parameters
+    ----------
+    runs : iterable of RunResult
+    a, b : (method, epsilon)
+        The two curves.
+    at : sequence of int
+        Trajectory counts.
+
+    Returns
+    -------
+    list of (trajectories, mean, standard error, pairs)
+        Mean difference and its standard error over the runs evaluated at that count in both
+        curves (standard error NaN with fewer than two pairs).
+
+    """
+    by_curve: dict[tuple, dict[int, dict[int, float]]] = {}
+    for r in runs:
+        by_curve.setdefault((r.method, r.epsilon), {})[r.run] = dict(r.points)
+    ra, rb = by_curve.get(tuple(a), {}), by_curve.get(tuple(b), {})
+    out = []
+    for n in at:
+        d = np.array(
+            [ra[i][n] - rb[i][n] for i in sorted(set(ra) & set(rb)) if n in ra[i] and n in rb[i]]
+        )
+        se = float(d.std(ddof=1) / np.sqrt(d.size)) if d.size >= 2 else float("nan")
+        out.append((int(n), float(d.mean()) if d.size else float("nan"), se, int(d.size)))
+    return out
+
+
+def markdown_paired(runs: Sequence[RunResult], curves: Sequence, at: Sequence[int]) -> str:
+    """Markdown table of every curve minus the first, paired by run (mean ± standard error)."""
+    curves = [tuple(c) for c in curves]
+
+    def name(c: tuple) -> str:
+        return c[0] + ("" if c[1] is None else f" ε={c[1]:g}")
+
+    first = curves[0]
+    cols = curves[1:]
+    lines = [
+        "| trajectories | " + " | ".join(f"{name(c)} − {name(first)}" for c in cols) + " |",
+        "|---" * (len(cols) + 1) + "|",
+    ]
+    diffs = [paired_differences(runs, c, first, at) for c in cols]
+    for i, n in enumerate(at):
+        cells = [f"{d[i][1]:+.3f} ± {d[i][2]:.3f}" if d[i][3] else "" for d in diffs]
+        lines.append(f"| {n} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

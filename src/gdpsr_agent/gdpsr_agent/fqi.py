@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 from sklearn.ensemble import ExtraTreesRegressor
 
@@ -212,9 +214,23 @@ class FittedQIteration:
         rng = np.random.default_rng(self.random_state)
         tree_seed = int(rng.integers(2**31 - 1))
         gamma = float(self.gamma)
-        bootstrap = gamma * (~terminals).astype(np.float64)
         X = np.column_stack([states, actions.astype(np.float64)])
-        X_next = state_action_inputs(next_states, n_actions)  # (n * A, k + 1)
+        # Only the distinct successors of non-terminal transitions are ever evaluated (terminal
+        # ones are not bootstrapped); each is predicted once and its values shared. Many
+        # transitions lead to the same state (every trajectory starts at b1, paths repeat), so
+        # this is about 40 % fewer rows on GW-25, with identical targets.
+        live = np.flatnonzero(~terminals)
+        successors, which = np.unique(next_states[live], axis=0, return_inverse=True)
+        which = which.reshape(-1)
+        X_next = state_action_inputs(successors, n_actions)  # (n_successors * A, k + 1)
+
+        def targets(predict_next) -> np.ndarray:
+            # r + gamma max_a' Q(s', a') with Q given by predict_next() on the rows of X_next.
+            y = rewards.copy()
+            if live.size:
+                q_next = predict_next().reshape(-1, n_actions)
+                y[live] += gamma * q_next.max(axis=1)[which]
+            return y
 
         def grow(y: np.ndarray) -> ExtraTreesRegressor:
             reg = ExtraTreesRegressor(
@@ -235,14 +251,12 @@ class FittedQIteration:
         frozen = None
         while n_iter < int(self.n_iterations) and not converged:
             if n_iter < n_grow:
-                q_next = reg.predict(X_next).reshape(n, n_actions)
-                reg = grow(rewards + bootstrap * q_next.max(axis=1))
+                reg = grow(targets(partial(reg.predict, X_next)))
                 q_new = reg.predict(X)
             else:
                 if frozen is None:
                     frozen = _FrozenForest(reg, X, X_next)
-                q_next = frozen.predict_next().reshape(n, n_actions)
-                frozen.refresh(rewards + bootstrap * q_next.max(axis=1))
+                frozen.refresh(targets(frozen.predict_next))
                 q_new = frozen.predict_train()
             n_iter += 1
             delta = float(np.max(np.abs(q_new - q_train)))
@@ -291,7 +305,7 @@ class _FrozenForest:
         self.value = np.concatenate([t.value[:, 0, 0] for t in trees])
         # Global leaf index of every training input and of every [s', a], per tree.
         self.leaf_train = reg.apply(X) + self.offsets[:-1]  # (n, M)
-        self.leaf_next = reg.apply(X_next) + self.offsets[:-1]  # (n * A, M)
+        self.leaf_next = reg.apply(X_next) + self.offsets[:-1]  # (len(X_next), M)
         self.counts = np.bincount(self.leaf_train.ravel(), minlength=self.value.shape[0])
         self.has_samples = self.counts > 0
 

@@ -25,6 +25,7 @@ from gdpsr_agent.tpsr import OnlineTPSR, TPSRModel
 from gdpsr_agent.trajectory import Trajectory, pack
 
 __all__ = [
+    "FQI_PARAM_NAMES",
     "GoalDirectedLearner",
     "LearningPoint",
     "build_transitions",
@@ -36,6 +37,18 @@ __all__ = [
 ]
 
 _MODES = ("adaptive", "regular")
+#: The planning (fitted Q iteration) keyword arguments of GoalDirectedLearner; the
+#: history-based rivals (:mod:`gdpsr_agent.rivals`) take the same ones.
+FQI_PARAM_NAMES = (
+    "gamma",
+    "fqi_iterations",
+    "n_estimators",
+    "min_samples_split",
+    "fqi_mode",
+    "grow_iterations",
+    "tol",
+    "fqi_window",
+)
 _PARAM_NAMES = (
     "n_actions",
     "n_observations",
@@ -46,15 +59,8 @@ _PARAM_NAMES = (
     "max_test",
     "estimator",
     "forgetting",
-    "gamma",
-    "fqi_iterations",
-    "n_estimators",
-    "min_samples_split",
-    "fqi_mode",
-    "grow_iterations",
-    "tol",
+    *FQI_PARAM_NAMES,
     "random_state",
-    "fqi_window",
 )
 #: Parameters added after the first checkpoints: their defaults fill in for older files.
 _OPTIONAL_PARAMS = {"fqi_window": None}

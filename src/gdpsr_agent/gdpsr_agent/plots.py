@@ -114,7 +114,6 @@ def plot_curves(
 
     """
     plt = _pyplot()
-    path = Path(path)
     fig, ax = plt.subplots(figsize=(7, 4.5))
     n = max(len(curves), 1)
     for i, c in enumerate(curves):
@@ -167,7 +166,6 @@ def plot_epsilon_sweep(
 
     """
     plt = _pyplot()
-    path = Path(path)
     fig, ax = plt.subplots(figsize=(7, 4.5))
     swept = sorted(
         (c for c in curves if c.get("epsilon") is not None), key=lambda c: float(c["epsilon"])
@@ -226,7 +224,6 @@ def plot_learning_curve(
 
     """
     plt = _pyplot()
-    path = Path(path)
     fig, ax = plt.subplots(figsize=(7, 4.5))
     if points:
         xs, ys = zip(*points, strict=True)

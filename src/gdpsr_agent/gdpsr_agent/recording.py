@@ -6,14 +6,18 @@ A bag is a folder, as ``ros2 bag record`` makes it: ``metadata.yaml`` and one or
 ``ros2 bag play``/``info``, Foxglove and ``rosbags`` read the bag as they read any other.
 
 Crash safety. Every completed trajectory is written as its ``action`` and ``observation``
-messages (MCAP ``sequence`` = the trajectory's number in the bag), then the MCAP chunk is closed,
-the file flushed and fsynced, and ``metadata.yaml`` replaced atomically (temporary file +
-rename) with the new counts, so a crash (even SIGKILL) costs at most the trajectory in progress.
-The file of a recorder that crashed has no MCAP summary or footer; the next
-:class:`BagWriter` on the bag checks it and rewrites it complete (temporary file + rename)
-before adding its own file. ``metadata.yaml`` records how many bytes of each file were
-committed: a file shorter than that (truncated) or with a chunk failing its CRC (corrupted) is
-refused with :class:`BagError` and nothing is written.
+messages (MCAP ``sequence`` = the trajectory's number in the bag), then the MCAP chunk is closed
+and the file flushed and fsynced, so a crash (even SIGKILL) costs at most the trajectory in
+progress: a reader takes every complete, CRC-checked chunk of an unfinished file. The file of a
+recorder that crashed has no MCAP summary or footer; the next :class:`BagWriter` on the bag
+checks it and rewrites it complete (temporary file + rename) before adding its own file.
+``metadata.yaml`` (replaced atomically: temporary file + rename) records the counts and how
+many bytes of each file were committed; it is rewritten when a writer opens and closes and,
+while recording, at most every :data:`METADATA_INTERVAL` seconds (rewriting it after every
+trajectory cost more than the trajectory's steps). A file shorter than its committed size
+(truncated) or with a damaged record inside it (corrupted) is refused with :class:`BagError`
+and nothing is written; past the committed mark of an unfinished file, the records up to the
+first incomplete one are read, as after any crash.
 
 Extra topics (e.g. visualisation markers) can be recorded with :meth:`BagWriter.write`; their
 schemas are found the same way (``BagWriter.register(topic, "pkg/msg/Name")``).
@@ -57,6 +61,8 @@ FORMAT = "gdpsr-bag"
 VERSION = "1"
 #: rosbag2 metadata version written (Jazzy reads 1..9).
 ROSBAG2_VERSION = 9
+#: Longest time (seconds) that ``metadata.yaml`` lags the recording while a writer is open.
+METADATA_INTERVAL = 1.0
 _MAGIC = b"\x89MCAP0\r\n"
 _SEPARATOR = "=" * 80
 _PRIMITIVES = {
@@ -161,13 +167,14 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
+def _atomic_write_text(path: Path, text: str, fsync: bool = True) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "w") as f:
             f.write(text)
             f.flush()
-            os.fsync(f.fileno())
+            if fsync:
+                os.fsync(f.fileno())
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
@@ -478,7 +485,8 @@ class BagWriter:
     action_topic, observation_topic : str
         Recorded topic names (fully qualified, as rosbag2 names them).
     fsync : bool
-        fsync the file and ``metadata.yaml`` after every trajectory (power-loss safety too).
+        fsync the file after every trajectory and ``metadata.yaml`` whenever it is rewritten
+        (power-loss safety too).
 
     Attributes
     ----------
@@ -538,7 +546,8 @@ class BagWriter:
                                   "t_max": 0})  # fmt: skip
         self.register(action_topic, ACTION_TYPE, qos=_STEP_QOS_YAML)
         self.register(observation_topic, OBSERVATION_TYPE, qos=_STEP_QOS_YAML)
-        self._commit()
+        self._metadata_time = -float("inf")
+        self._commit(metadata=True)  # the new file is in metadata.yaml before any message
 
     # ---- opening -----------------------------------------------------------------------
     def _open_existing(self) -> None:
@@ -672,15 +681,16 @@ class BagWriter:
         return number
 
     def flush(self) -> None:
-        """Commit what was written so far (without counting a trajectory)."""
-        self._commit()
+        """Commit what was written so far (without counting a trajectory), metadata included."""
+        self._commit(metadata=True)
 
-    def _commit(self) -> None:
+    def _commit(self, metadata: bool = False) -> None:
         self._mcap.flush()
         if self.fsync:
             os.fsync(self._file.fileno())
         self._committed[self._name] = self._file.tell()
-        self._write_metadata()
+        if metadata or time.monotonic() - self._metadata_time >= METADATA_INTERVAL:
+            self._write_metadata()
 
     def _write_metadata(self) -> None:
         custom = dict(self._custom)
@@ -727,9 +737,10 @@ class BagWriter:
         # with the pure-Python one cost ~9 ms, more than the step loop of the trajectory.
         dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
         text = yaml.dump(doc, Dumper=dumper, sort_keys=False)
-        _atomic_write_text(self.path / "metadata.yaml", text)
+        _atomic_write_text(self.path / "metadata.yaml", text, self.fsync)
         if self.fsync:
             _fsync_dir(self.path)
+        self._metadata_time = time.monotonic()
 
     def close(self) -> None:
         """Finish the MCAP file (summary, footer) and the metadata; idempotent."""

@@ -122,6 +122,28 @@ def test_frozen_refresh_is_the_leaf_mean_of_the_targets(chain_data):
     np.testing.assert_array_equal(q2.regressor_.predict(Xa), f2.predict(Xa))
 
 
+def test_growing_iterations_equal_the_textbook_loop(chain_data):
+    # Successors are predicted once per distinct state (the chain has 5); the trees must be
+    # exactly those of the plain loop that evaluates every successor of every transition.
+    from sklearn.ensemble import ExtraTreesRegressor
+
+    _, (s, a, r, s2, term) = chain_data
+    X, X2 = one_hot(s), one_hot(s2)
+    fqi = FittedQIteration(3, gamma=0.9, n_iterations=4, mode="refit", tol=0.0, random_state=11)
+    fqi.fit(X, a, r, X2, term)
+    tree_seed = int(np.random.default_rng(11).integers(2**31 - 1))
+    inputs, nxt = np.column_stack([X, a]), state_action_inputs(X2, 3)
+    y = r.astype(float)
+    for _ in range(4):
+        reg = ExtraTreesRegressor(
+            n_estimators=25, min_samples_split=15, max_features=None, bootstrap=False,
+            random_state=tree_seed,
+        ).fit(inputs, y)  # fmt: skip
+        y = r + 0.9 * (~term) * reg.predict(nxt).reshape(-1, 3).max(axis=1)
+    probe = state_action_inputs(np.random.default_rng(2).random((50, N_STATES)), 3)
+    np.testing.assert_array_equal(fqi.regressor_.predict(probe), reg.predict(probe))
+
+
 def test_same_seed_same_q_and_different_seed_different_q(chain_data):
     _, (s, a, r, s2, term) = chain_data
     X, X2 = one_hot(s), one_hot(s2)

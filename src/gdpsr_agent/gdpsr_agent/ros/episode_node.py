@@ -233,6 +233,8 @@ class EpisodeNode(Node):
         self._sent_at = time.monotonic()
         self._action_pub.publish(msg)
         self.on_sent(d, msg)
+        if self._state_pub.get_subscription_count() == 0:
+            return  # nobody listens: building and publishing it cost ~1/3 of a step
         st = FilterState(
             episode_id=d.episode_id,
             step=d.step,

@@ -1,7 +1,7 @@
 # The agent's predictive state at one step of an episode, and the action it chose.
 #
-# Published by the agent node at every step (best effort, like sensor data): what the agent
-# believes, what it thinks each action is worth, and what it did.
+# Published by the agent node at every step while the topic has a subscriber (best effort, like
+# sensor data): what the agent believes, what it thinks each action is worth, and what it did.
 
 # stamp: when the state was computed; frame_id is unused (empty).
 std_msgs/Header header

@@ -157,3 +157,47 @@ def test_nearly_dependent_column_changes_keep_factors_orthonormal():
     np.testing.assert_allclose(svd.U.T @ svd.U, np.eye(svd.rank), atol=1e-8)
     np.testing.assert_allclose(svd.V.T @ svd.V, np.eye(svd.rank), atol=1e-8)
     np.testing.assert_allclose(svd.to_dense(), X, atol=1e-8 * np.abs(X).max())
+
+
+def test_sparse_column_changes_equal_the_dense_ones():
+    """A sparse delta takes the Gram split without densifying; the factors are the same."""
+    rng = np.random.default_rng(4)
+    m, n = 300, 120
+    dense, sparse = IncrementalSVD(12, reorth_every=5), IncrementalSVD(12, reorth_every=5)
+    X = np.zeros((m, n))
+    for svd in (dense, sparse):
+        svd.add_rows(m)
+        svd.add_columns(n)
+    for _ in range(30):
+        J = rng.choice(n, size=15, replace=False)
+        delta = sp.random(m, 15, density=0.03, random_state=rng, format="csc") * 5
+        # A low-rank part shared by all changes, so the working rank is not just noise.
+        delta = delta + sp.csc_matrix(np.outer(rng.standard_normal(m) * (rng.random(m) < 0.1),
+                                               rng.standard_normal(15)))  # fmt: skip
+        dense.update_columns(J, delta.toarray())
+        sparse.update_columns(J, delta)
+        X[:, J] += delta.toarray()
+    np.testing.assert_allclose(sparse.S, dense.S, rtol=1e-10)
+    assert la.subspace_angles(sparse.U[:, :6], dense.U[:, :6]).max() < 1e-9
+    assert la.subspace_angles(sparse.V[:, :6], dense.V[:, :6]).max() < 1e-9
+    np.testing.assert_allclose(sparse.U.T @ sparse.U, np.eye(sparse.rank), atol=1e-10)
+
+
+def test_sparse_changes_inside_the_subspace_fall_back_and_stay_exact():
+    # Changes almost inside span(U): the one-pass Gram matrix of a sparse delta cancels, and
+    # the orthonormality check must send the update down the Householder path.
+    rng = np.random.default_rng(5)
+    svd = IncrementalSVD(40, reorth_every=0)
+    svd.add_rows(80)
+    svd.add_columns(30)
+    X = np.zeros((80, 30))
+    for _ in range(20):
+        J = rng.choice(30, size=6, replace=False)
+        a = rng.standard_normal((80, 1)) * (rng.random((80, 1)) < 0.3)
+        delta = a + a.std() * rng.standard_normal((80, 6)) * np.logspace(-9, -3, 6)
+        delta[np.abs(delta) < 1e-12] = 0.0
+        svd.update_columns(J, sp.csc_matrix(delta))
+        X[:, J] += delta
+    np.testing.assert_allclose(svd.U.T @ svd.U, np.eye(svd.rank), atol=1e-8)
+    np.testing.assert_allclose(svd.V.T @ svd.V, np.eye(svd.rank), atol=1e-8)
+    np.testing.assert_allclose(svd.to_dense(), X, atol=1e-8 * np.abs(X).max())

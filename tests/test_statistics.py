@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from gdpsr_agent.statistics import PrefixStatistics
 from gdpsr_agent.trajectory import Trajectory
@@ -98,8 +99,9 @@ def test_update_reports_only_touched_columns():
     np.testing.assert_array_equal(after[:, untouched], padded[:, untouched])
     np.testing.assert_allclose(change.old.toarray(), padded[:, touched])
     np.testing.assert_allclose(change.new.toarray(), after[:, touched])
-    np.testing.assert_allclose(change.delta(), after[:, touched] - padded[:, touched])
-    assert not np.allclose(change.delta(), 0)
+    assert sp.issparse(change.delta())
+    np.testing.assert_allclose(change.delta().toarray(), after[:, touched] - padded[:, touched])
+    assert change.delta().nnz > 0 and np.all(change.delta().data != 0)
 
 
 def test_batches_equal_one_batch():
@@ -157,7 +159,7 @@ def test_checkpoint_round_trip_resumes_exactly():
         r = PrefixStatistics.from_arrays(arrays)
         a, b = s.add(data[30:]), r.add(data[30:])
         np.testing.assert_array_equal(a.columns, b.columns)
-        np.testing.assert_array_equal(a.delta(), b.delta())
+        np.testing.assert_array_equal(a.delta().toarray(), b.delta().toarray())
         np.testing.assert_array_equal(s.p_th().toarray(), r.p_th().toarray())
     with pytest.raises(ValueError, match="checkpoint"):
         PrefixStatistics.from_arrays({"shape": np.array([2, 2, 1, 1])})

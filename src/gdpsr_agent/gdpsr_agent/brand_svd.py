@@ -215,14 +215,18 @@ class IncrementalSVD:
     def _update_columns(self, columns: np.ndarray, delta: np.ndarray | sp.spmatrix) -> None:
         m, n = self.shape
         columns = np.asarray(columns, dtype=np.int64).ravel()
-        delta = delta.toarray() if sp.issparse(delta) else np.asarray(delta, dtype=np.float64)
+        if sp.issparse(delta):  # kept sparse: the left split then costs O(nnz r + m r²)
+            delta = sp.csc_matrix(delta, dtype=np.float64)
+            values = delta.data
+        else:
+            delta = values = np.asarray(delta, dtype=np.float64)
         if delta.ndim != 2 or delta.shape != (m, columns.size):
             raise ValueError(f"delta must have shape ({m}, {columns.size}), got {delta.shape}")
         if columns.size and (columns.min() < 0 or columns.max() >= n):
             raise ValueError(f"columns must be in [0, {n})")
         if np.unique(columns).size != columns.size:
             raise ValueError("columns must be distinct")
-        if not np.all(np.isfinite(delta)):
+        if not np.all(np.isfinite(values)):
             raise ValueError("delta must be finite")
         if columns.size == 0:
             self.S = self.S * self.forgetting
@@ -245,10 +249,15 @@ class IncrementalSVD:
         # 1e-8 (a nearly dependent residual), redo it with a Householder QR (robust).
         UA, W, M, RA = _project_gram(self.U, delta)
         u, s, vt, keep = self._core_svd(core, UA, RA, c)
-        U_new = self.U @ u[:r, :keep] + W @ (M @ u[r:, :keep])  # [U P] u, P = W M not formed
+        Mu = M @ u[r:, :keep]
+        if W is None:  # sparse delta: W = delta - U UA is never formed
+            U_new = self.U @ (u[:r, :keep] - UA @ Mu) + delta @ Mu
+        else:
+            U_new = self.U @ u[:r, :keep] + W @ Mu  # [U P] u, P = W M not formed
         gram = U_new.T @ U_new
         if np.abs(gram - np.eye(keep)).max() > 1e-8:
-            UA, P, RA = _project(self.U, delta)
+            dense = delta.toarray() if sp.issparse(delta) else delta
+            UA, P, RA = _project(self.U, dense)
             u, s, vt, keep = self._core_svd(core, UA, RA, c)
             U_new = np.hstack([self.U, P]) @ u[:, :keep]
         v = vt[:keep].T
@@ -356,21 +365,33 @@ def _project_gram(
     holds to rounding whatever the conditioning; the orthogonality of ``P`` is accurate to
     about ``eps / rtol``. Costs O(m c²) in one BLAS-3 product instead of a Householder QR.
 
+    A sparse ``A`` (a count update touches few tests) is never densified: ``C = UᵀA`` costs
+    O(nnz r), ``WᵀW = AᵀA - CᵀC`` O(nnz c + c² r), and ``W`` is returned as None (the caller
+    applies ``W x = A x - U C x``). That Gram matrix loses accuracy only when ``A`` lies almost
+    in ``span(U)``; the caller's orthonormality check then falls back to the Householder path.
+
     Returns
     -------
     C : ndarray, shape (r, c)
-    W : ndarray, shape (m, c)
+    W : ndarray, shape (m, c), or None for a sparse ``A``
     M : ndarray, shape (c, p)
     R : ndarray, shape (p, c)
 
     """
-    C = U.T @ A
-    W = A - U @ C
-    C2 = U.T @ W
-    W -= U @ C2
-    G = W.T @ W
     c = A.shape[1]
-    if c == 0 or not np.any(G):
+    if sp.issparse(A):
+        C = np.asarray((A.T @ U).T)
+        W = None
+        G = (A.T @ A).toarray() - C.T @ C
+        G = (G + G.T) / 2
+        C2 = 0.0
+    else:
+        C = U.T @ A
+        W = A - U @ C
+        C2 = U.T @ W
+        W -= U @ C2
+        G = W.T @ W
+    if c == 0 or not np.any(G) or (W is None and not np.any(np.diag(G) > 0)):
         return C + C2, W, np.zeros((c, 0)), np.zeros((0, c))
     lam, E = la.eigh(G, check_finite=False)
     lam, E = lam[::-1], E[:, ::-1]

@@ -117,9 +117,11 @@ class StatisticsUpdate:
     n_new_tests: int
     n_new_histories: int
 
-    def delta(self) -> np.ndarray:
-        """Return ``new - old`` as a dense ``(n_tests, c)`` array."""
-        return (self.new - self.old).toarray()
+    def delta(self) -> sp.csc_matrix:
+        """Return ``new - old``, ``(n_tests, c)``, sparse (a batch touches few tests)."""
+        d = sp.csc_matrix(self.new - self.old)
+        d.eliminate_zeros()
+        return d
 
 
 class PrefixStatistics:

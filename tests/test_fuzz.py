@@ -151,13 +151,19 @@ def test_both_nodes_survive_fuzz_and_a_flood_and_count_every_rejection(nodes, ro
         )
         assert set(kinds(e)) <= ENV_KINDS and kinds(e)["unknown_episode"] >= 120
 
-        # A flood: thousands of messages a second for a few seconds, at both nodes. What the
-        # nodes cannot take in time, DDS drops (keep-last 100 history): every message that
-        # reaches a node is counted, and none is taken for valid.
+        # A flood: bursts of 20 messages as fast as this process sends them (thousands a second
+        # on a quiet machine), at both nodes, for 3 s and until each node was sent 3,000. What
+        # the nodes cannot take in time, DDS drops (keep-last 100 history): every message that
+        # reaches a node is counted, and none is taken for valid. (A count, not a rate: on a
+        # loaded machine the sender is slower, and the test must not fail for that.)
         sent_agent, sent_env = fz.to_agent, fz.to_env
         counted_agent, counted_env = sum(s.rejected_counts), sum(e.rejected_counts)
         t0 = time.monotonic()
-        while time.monotonic() < t0 + 3.0:
+        while (
+            time.monotonic() < t0 + 3.0
+            or fz.to_agent - sent_agent < 3000
+            or fz.to_env - sent_env < 3000
+        ):
             with fz.lock:
                 for j in range(20):
                     fz.obs(NOBODY + j, 1 + j, 0)
@@ -165,14 +171,14 @@ def test_both_nodes_survive_fuzz_and_a_flood_and_count_every_rejection(nodes, ro
             time.sleep(0.002)
         elapsed = time.monotonic() - t0
         flood_agent, flood_env = fz.to_agent - sent_agent, fz.to_env - sent_env
-        assert flood_agent / elapsed >= 1000 and flood_env / elapsed >= 1000
         time.sleep(3.0)  # let both nodes work through their backlogs and publish their counts
         s, e = agent_box[-1], env_box[-1]
         got_agent = sum(s.rejected_counts) - counted_agent
         got_env = sum(e.rejected_counts) - counted_env
         print(
-            f"flood in {elapsed:.1f} s: agent counted {got_agent} of {flood_agent} "
-            f"observations, env {got_env} of {flood_env} actions"
+            f"flood in {elapsed:.1f} s ({flood_agent / elapsed:.0f} messages/s to each node): "
+            f"agent counted {got_agent} of {flood_agent} observations, env {got_env} of "
+            f"{flood_env} actions"
         )
         assert 100 <= got_agent <= flood_agent and 100 <= got_env <= flood_env
         assert set(kinds(s)) <= AGENT_KINDS and set(kinds(e)) <= ENV_KINDS

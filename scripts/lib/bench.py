@@ -11,6 +11,7 @@ Prints every number and writes ``BENCHMARKS.md``. Sections (``--only`` picks som
 - ``fig2``: the time of Figure 2 (six curves) at 100 runs, extrapolated from measured runs
   (``--fig2-from`` reads an existing ``scripts/experiment`` output instead of measuring);
 - ``memory``: peak memory of a plan against the number of stored trajectories (100 -> 2000);
+- ``memory_oneshot``: the same when every trajectory enters the model in one relearn;
 - ``peer``: our learner on PSRToolbox's gridworld next to PSRToolbox's own numbers;
 - ``profile`` (only with ``--profile``): pyinstrument of one adaptive run.
 """
@@ -42,7 +43,6 @@ PEER_MAP = ROOT.parent / "shared" / "peer" / "psrtoolbox-gridworld.map"
 #: PSRToolbox's own numbers on its gridworld (../shared/peer/README.md): random exploration
 #: then plan, TPSR rank 5, 10 seeds, success of 100 greedy episodes of length 11.
 PEER_NUMBERS = {100: (0.094, 0.185, 9.0), 200: (0.124, 0.233, 23.0), 300: (0.209, 0.271, 39.0)}
-SECTIONS = ("fqi", "brand", "ros", "fig2", "memory", "memory_oneshot", "peer")
 
 
 def say(text: str = "") -> None:
@@ -846,13 +846,24 @@ PROFILE_NOTE = (
 
 
 # --------------------------------------------------------------------------------------- main
+#: Every section of the script, in the order a full run measures them.
+SECTIONS = {
+    "split": split_run,
+    "fqi": bench_fqi,
+    "brand": bench_brand,
+    "ros": bench_ros,
+    "fig2": bench_fig2,
+    "memory": bench_memory,
+    "memory_oneshot": bench_memory_oneshot,
+    "peer": bench_peer,
+}
+
+
 def parse_args(argv):
     """Command line of ``scripts/bench``."""
     p = argparse.ArgumentParser(prog="scripts/bench", description=__doc__.split("\n\n")[0])
-    p.add_argument(
-        "--only", nargs="+", choices=(*SECTIONS, "split"), help="run only these sections"
-    )
-    p.add_argument("--skip", nargs="+", default=[], choices=(*SECTIONS, "split"))
+    p.add_argument("--only", nargs="+", choices=SECTIONS, help="run only these sections")
+    p.add_argument("--skip", nargs="+", default=[], choices=SECTIONS)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=ROOT / "BENCHMARKS.md", help="markdown output")
     p.add_argument(
@@ -881,7 +892,12 @@ def parse_args(argv):
         default=4_000_000,
         help="also time a dense SVD when P_TH has at most this many entries",
     )
-    p.add_argument("--ros-budget", type=int, default=200)
+    p.add_argument(
+        "--ros-budget",
+        type=int,
+        default=600,
+        help="trajectories of the ROS learning run (evaluated at half and at the end)",
+    )
     p.add_argument("--steps-trajectories", type=int, default=300)
     p.add_argument("--fig2-runs", type=int, default=1, help="runs per curve to measure")
     p.add_argument(
@@ -907,25 +923,16 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))  # no cross-talk
-    wanted = [s for s in (args.only or ("split", *SECTIONS)) if s not in args.skip]
+    wanted = [s for s in (args.only or SECTIONS) if s not in args.skip]
     previous = {}
     json_path = args.out_dir / "bench.json"
     if args.only and json_path.is_file():  # keep the other sections' last numbers
         previous = json.loads(json_path.read_text())
     res = dict(previous)
-    funcs = {
-        "fqi": bench_fqi,
-        "brand": bench_brand,
-        "ros": bench_ros,
-        "fig2": bench_fig2,
-        "memory": bench_memory,
-        "peer": bench_peer,
-        "split": split_run,
-    }
     t0 = time.perf_counter()
     for name in wanted:
         t = time.perf_counter()
-        res[name] = funcs[name](args)
+        res[name] = SECTIONS[name](args)
         say(f"   ({name}: {time.perf_counter() - t:.0f} s)\n")
     if args.profile:
         res["profile"] = bench_profile(args)

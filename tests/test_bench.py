@@ -1,0 +1,30 @@
+"""scripts/bench: every section runs at small scale and lands in its markdown report."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from rosutil import ROOT
+
+
+def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
+    out = tmp_path / "BENCH.md"
+    r = subprocess.run(
+        [
+            sys.executable, str(ROOT / "scripts" / "lib" / "bench.py"),
+            "--only", "split", "brand", "memory", "memory_oneshot",
+            "--split-budget", "120", "--brand-trajectories", "150", "--brand-extra", "10",
+            "--memory-sizes", "110", "--memory-oneshot-sizes", "110",
+            "--out", str(out), "--out-dir", str(tmp_path / "runs"),
+        ],
+        capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
+    res = json.loads((tmp_path / "runs" / "bench.json").read_text())
+    assert {"split", "brand", "memory", "memory_oneshot"} <= set(res)
+    assert res["brand"]["trajectories"] == 150
+    text = out.read_text()
+    assert "Brand update" in text
+    assert [row["trajectories"] for row in res["memory_oneshot"]["rows"]] == [110]

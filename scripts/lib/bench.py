@@ -573,16 +573,26 @@ def _fmt(v, spec=".2f"):
     return "n/a" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, spec)
 
 
+def _load_text(load: dict | None) -> str:
+    """The 1-minute load averages around the run (other work on the machine skews the times)."""
+    if not load:
+        return ""
+    return (
+        f"; 1-minute load average {load['start']:.2f} when the script started, "
+        f"{load['end']:.2f} when it ended"
+    )
+
+
 def write_markdown(path: Path, res: dict, args) -> None:
     """BENCHMARKS.md from the measured numbers."""
     L = [
         "# Benchmarks",
         "",
         f"Produced by `scripts/bench` on {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
-        f" ({platform.processor() or platform.machine()}, {os.cpu_count()} cores, shared with "
-        "other jobs while measured; Python "
-        f"{platform.python_version()}). Every ratio is measured in one run of the script on "
-        "this machine; rerun `scripts/bench` to refresh (`--help` for scale options).",
+        f" ({platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
+        f"{platform.python_version()}{_load_text(res.get('load'))}). Every ratio is measured in "
+        "one run of the script on this machine; rerun `scripts/bench` to refresh (`--help` for "
+        "scale options).",
         "",
     ]
     L += ["## Summary", "", "| benchmark | target | measured | met |", "|---|---|---|---|"]
@@ -765,8 +775,8 @@ def write_markdown(path: Path, res: dict, args) -> None:
             f"`scripts/experiment --jobs {g['cores']}` or a Dask cluster with "
             "`--scheduler`). The 10-run version: "
             f"{g['parallel_minutes_10']:.0f} min on {g['cores']} cores. Seconds per run were "
-            f"measured with {g['jobs']} job(s) in parallel on a machine shared with other "
-            "work, so they are upper bounds for a quiet machine.",
+            f"measured with {g['jobs']} job(s) at a time, one run per curve unless the "
+            "table says otherwise (EXPERIMENTS.md gives the mean over the committed runs).",
             "",
         ]
     for key in ("memory", "memory_oneshot"):
@@ -930,12 +940,14 @@ def main(argv=None) -> int:
         previous = json.loads(json_path.read_text())
     res = dict(previous)
     t0 = time.perf_counter()
+    load = {"start": os.getloadavg()[0]}
     for name in wanted:
         t = time.perf_counter()
         res[name] = SECTIONS[name](args)
         say(f"   ({name}: {time.perf_counter() - t:.0f} s)\n")
     if args.profile:
         res["profile"] = bench_profile(args)
+    res["load"] = {**load, "end": os.getloadavg()[0]}
     args.out_dir.mkdir(parents=True, exist_ok=True)
     json_path.write_text(json.dumps(res, indent=2, default=float) + "\n")
     write_markdown(args.out, res, args)

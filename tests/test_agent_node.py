@@ -26,7 +26,9 @@ def test_learning_cycles_latched_snapshot_and_runner(nodes, ros_context):
     from gdpsr_env.ros import interface as itf
     from gdpsr_msgs.msg import EvaluationResult, FilterState, PolicySnapshot
 
-    env, agent = start_pair(nodes, "-p", "max_trajectories:=40")
+    # sync_learning: trajectories 21-40 are acted with a learned policy (greedy steps below);
+    # acting while learning, a fast machine can reach the budget before the first policy.
+    env, agent = start_pair(nodes, "-p", "max_trajectories:=40", "-p", "sync_learning:=true")
     client = RosClient(ros_context)
     try:
         box = statuses(client)

@@ -201,7 +201,7 @@ def test_env_node_publishes_visuals(nodes, ros_context):
 
 @pytest.mark.ros
 def test_agent_publishes_episode_markers_and_records_the_visuals(nodes, ros_context, tmp_path):
-    from rosutil import RosClient, set_parameters
+    from rosutil import RosClient
     from visualization_msgs.msg import Marker, MarkerArray
 
     from gdpsr_agent.recording import read_bag
@@ -214,11 +214,12 @@ def test_agent_publishes_episode_markers_and_records_the_visuals(nodes, ros_cont
         "gdpsr_agent", "agent_node", "--ros-args", "-p", "publish_markers:=true",
         "-p", "first_batch:=10", "-p", "batch:=5", "-p", "n_estimators:=3",
         "-p", "fqi_iterations:=5", "-p", "grow_iterations:=2", "-p", "eval_every:=0",
-        "-p", "max_trajectories:=0", "-p", f"checkpoint_dir:={tmp_path / 'run'}",
+        "-p", "max_trajectories:=40", "-p", f"checkpoint_dir:={tmp_path / 'run'}",
+        "-p", "sync_learning:=true",
     )  # fmt: skip
-    # No budget until the markers are seen: the agent acts while it learns, so with a small
-    # budget a fast machine can act every episode before the first policy is installed (then no
-    # episode has probabilities or greedy arrows to draw).
+    # sync_learning: episodes 11-40 are acted with a learned policy. Without it the agent acts
+    # while it learns, and a fast machine acted all 40 before the first policy was installed,
+    # leaving no probabilities or greedy arrows to draw.
     client = RosClient(ros_context)
     try:
         arrays = client.collect(MarkerArray, MARKERS_TOPIC, MARKERS_QOS)
@@ -253,16 +254,10 @@ def test_agent_publishes_episode_markers_and_records_the_visuals(nodes, ros_cont
         from gdpsr_msgs.msg import LearningStatus
 
         statuses = client.collect(LearningStatus, itf.LEARNING_STATUS_TOPIC, itf.LATCHED_QOS)
-        # A budget below what is done already ends the run after its final batch is learned.
-        [ok] = set_parameters(client, "gdpsr_agent", max_trajectories=1)
-        assert ok.successful, ok.reason
-        done = wait_for(
-            lambda: next((s for s in statuses if s.done), None), 90,
-            f"the budget\n{nodes.log_of(agent)}",
-        )  # fmt: skip
+        wait_for(lambda: any(s.done for s in statuses), 90, f"the budget\n{nodes.log_of(agent)}")
         assert nodes.stop(agent) == 0
         contents = read_bag(tmp_path / "run" / "bag")
-        assert len(contents.trajectories) == done.n_trajectories > 10
+        assert len(contents.trajectories) == 40
         for topic in (
             "/env/map",
             "/env/markers",
@@ -288,6 +283,6 @@ def test_agent_publishes_episode_markers_and_records_the_visuals(nodes, ros_cont
             capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL,
         )  # fmt: skip
         assert out.returncode == 0, out.stderr
-        assert "╭─ agent" in out.stdout and str(done.n_trajectories) in out.stdout
+        assert "╭─ agent" in out.stdout and "40" in out.stdout
     finally:
         client.close()

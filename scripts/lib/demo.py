@@ -43,7 +43,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "uniform random sampling (the baseline). Default adaptive",
     )
     p.add_argument("--epsilon", type=float, default=0.2, help="exploration (default 0.2)")
-    p.add_argument("--budget", type=int, default=300, help="training trajectories (default 300)")
+    p.add_argument(
+        "--budget", type=int, default=600, help="training trajectories (default 600, the paper's)"
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the env and the agent")
     p.add_argument(
         "--eval-every",

@@ -369,7 +369,7 @@ def bench_fig2(args) -> dict:
     per_run: dict[str, float] = {}
     measured: dict[str, int] = {}
     wall = {}
-    jobs = 1
+    jobs = int(args.fig2_jobs)
     for world in ("gw25", "gw47"):
         summary = Path(args.fig2_from or "", f"fig2-{world}", "summary.json")
         if args.fig2_from and summary.is_file():
@@ -381,7 +381,6 @@ def bench_fig2(args) -> dict:
                     "" if c["epsilon"] is None else f" eps={c['epsilon']:g}"
                 )
                 per_run[key], measured[key] = c["seconds_per_run"], c["runs"]
-            jobs = int(args.fig2_jobs)
             say(f"[fig2] {world}: read {summary}")
             continue
         spec = ex.ExperimentSpec(
@@ -392,8 +391,8 @@ def bench_fig2(args) -> dict:
             runs=args.fig2_runs,
             seed=args.seed,
         )
-        say(f"[fig2] {world}: measuring {args.fig2_runs} run(s) per curve ...")
-        result = ex.run_experiment(spec, jobs=1)
+        say(f"[fig2] {world}: measuring {args.fig2_runs} run(s) per curve with {jobs} job(s) ...")
+        result = ex.run_experiment(spec, jobs=jobs)
         wall[world] = result.seconds
         for c in result.summary()["curves"]:
             key = f"{world} {c['mode']}" + (
@@ -412,6 +411,10 @@ def bench_fig2(args) -> dict:
         "serial_minutes_10": 10 * sum(per_run.values()) / 60,
         "parallel_minutes_10": 10 * sum(per_run.values()) / cores / 60,
         "cores": cores,
+        # the wall time of the runs measured (or read), both worlds: with 10 runs per curve and
+        # as many jobs as cores this is the 10-run quick version itself, not an extrapolation
+        "measured_minutes": sum(wall.values()) / 60,
+        "measured_runs": min(measured.values(), default=0),
     }
     for key, v in per_run.items():
         say(f"[fig2] {key:24s} {v:6.1f} s per run ({measured[key]} runs)")
@@ -631,10 +634,12 @@ def write_markdown(path: Path, res: dict, args) -> None:
             f"{g['parallel_hours_100']:.1f} h (extrapolated) | "
             f"{'yes' if g['parallel_hours_100'] <= 1 else 'no'} |"
         )
+        direct = g.get("measured_runs") == 10 and g.get("jobs") == g["cores"]
+        minutes = g["measured_minutes"] if direct else g["parallel_minutes_10"]
         L.append(
             f"| Figure 2 at 10 runs, {g['cores']} cores | ≤ 5 min | "
-            f"{g['parallel_minutes_10']:.0f} min | "
-            f"{'yes' if g['parallel_minutes_10'] <= 5 else 'no'} |"
+            f"{minutes:.0f} min ({'measured' if direct else 'extrapolated'}) | "
+            f"{'yes' if minutes <= 5 else 'no'} |"
         )
     L.append("")
     if "split" in res or "profile" in res:
@@ -774,9 +779,12 @@ def write_markdown(path: Path, res: dict, args) -> None:
             f"{g['parallel_hours_100']:.1f} h on {g['cores']} cores (runs are independent; "
             f"`scripts/experiment --jobs {g['cores']}` or a Dask cluster with "
             "`--scheduler`). The 10-run version: "
-            f"{g['parallel_minutes_10']:.0f} min on {g['cores']} cores. Seconds per run were "
-            f"measured with {g['jobs']} job(s) at a time, one run per curve unless the "
-            "table says otherwise (EXPERIMENTS.md gives the mean over the committed runs).",
+            f"{g['parallel_minutes_10']:.0f} min on {g['cores']} cores by the same sum; the "
+            f"runs measured here ({g.get('measured_runs', '?')} per curve, {g['jobs']} job(s) at "
+            f"a time) took {_fmt(g.get('measured_minutes'), '.1f')} min of wall time. GW-47's "
+            "seconds per run have a heavy tail (a run whose exploration finds the goal takes "
+            "100-180 s instead of 5 s), so a few runs per curve can under- or overstate it; "
+            "EXPERIMENTS.md has the committed runs' own times.",
             "",
         ]
     for key in ("memory", "memory_oneshot"):
@@ -909,7 +917,12 @@ def parse_args(argv):
         help="trajectories of the ROS learning run (evaluated at half and at the end)",
     )
     p.add_argument("--steps-trajectories", type=int, default=300)
-    p.add_argument("--fig2-runs", type=int, default=1, help="runs per curve to measure")
+    p.add_argument(
+        "--fig2-runs",
+        type=int,
+        default=10,
+        help="runs per curve to measure (10: the quick version itself)",
+    )
     p.add_argument(
         "--fig2-from",
         type=Path,
@@ -917,7 +930,10 @@ def parse_args(argv):
         "DIR/fig2-gw25 and DIR/fig2-gw47 instead of measuring",
     )
     p.add_argument(
-        "--fig2-jobs", type=int, default=2, help="jobs those outputs ran with (for the report)"
+        "--fig2-jobs",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="jobs to measure with (default: all cores), or those --fig2-from's outputs ran with",
     )
     p.add_argument("--memory-sizes", type=int, nargs="+", default=[100, 500, 1000, 2000])
     p.add_argument("--memory-oneshot-sizes", type=int, nargs="+", default=[100, 500, 1000])

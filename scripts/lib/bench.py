@@ -8,8 +8,9 @@ Prints every number and writes ``BENCHMARKS.md``. Sections (``--only`` picks som
   up to 600 trajectories, with the subspace angle between the two;
 - ``ros``: a learning run through the env and agent nodes vs the same run in-process, and
   env <-> agent steps per second over DDS on loopback;
-- ``fig2``: the time of Figure 2 (six curves) at 100 runs, extrapolated from measured runs
-  (``--fig2-from`` reads an existing ``scripts/experiment`` output instead of measuring);
+- ``fig2``: the time of Figure 2 (six curves): 10 runs per curve on all cores (the quick
+  version itself), extrapolated to 100 runs (``--fig2-from`` reads an existing
+  ``scripts/experiment`` output instead of measuring);
 - ``memory``: peak memory of a plan against the number of stored trajectories (100 -> 2000);
 - ``memory_oneshot``: the same when every trajectory enters the model in one relearn;
 - ``peer``: our learner on PSRToolbox's gridworld next to PSRToolbox's own numbers;

@@ -26,13 +26,18 @@ def test_learning_cycles_latched_snapshot_and_runner(nodes, ros_context):
     from gdpsr_env.ros import interface as itf
     from gdpsr_msgs.msg import EvaluationResult, FilterState, PolicySnapshot
 
-    # sync_learning: trajectories 21-40 are acted with a learned policy (greedy steps below);
-    # acting while learning, a fast machine can reach the budget before the first policy.
-    env, agent = start_pair(nodes, "-p", "max_trajectories:=40", "-p", "sync_learning:=true")
+    # Subscribe before the nodes start: the whole run takes a second or two, and FilterState
+    # (volatile telemetry) is only sent to subscribers already matched.
     client = RosClient(ros_context)
     try:
         box = statuses(client)
         steps = client.collect(FilterState, itf.FILTER_STATE_TOPIC, itf.TELEMETRY_QOS)
+        # sync_learning: trajectories 21-40 are acted with a learned policy (greedy steps
+        # below); acting while learning, a fast machine can reach the budget before the first
+        # policy.
+        env, agent = start_pair(
+            nodes, "-p", "max_trajectories:=40", "-p", "sync_learning:=true"
+        )  # fmt: skip
         done = latest(box, lambda s: s.done, 120, f"the budget\n{nodes.log_of(agent)}")
         assert done.n_trajectories == 40 and done.iteration >= 2
         assert len(done.singular_values) >= 3 and done.singular_values[0] > 0
@@ -40,7 +45,8 @@ def test_learning_cycles_latched_snapshot_and_runner(nodes, ros_context):
         # 20 then 10 + 10 trajectories: at least two cycles (a late subscriber of the latched
         # status may see only the last ones at the loop's full speed)
         assert iterations[-1] == done.iteration >= 2
-        assert any(s.greedy for s in steps) and any(len(s.state) == 3 for s in steps)
+        assert any(len(s.state) == 3 for s in steps), f"{len(steps)} FilterState messages"
+        assert any(s.greedy for s in steps), f"no greedy step in {len(steps)}"
 
         # A subscriber that arrives after the fact still gets the policy (latched).
         late = client.collect(PolicySnapshot, itf.POLICY_TOPIC, itf.LATCHED_QOS)

@@ -207,22 +207,24 @@ def test_agent_publishes_episode_markers_and_records_the_visuals(nodes, ros_cont
     from gdpsr_agent.recording import read_bag
     from gdpsr_agent.ros.markers import ID_STRIDE, MARKERS_QOS, MARKERS_TOPIC
 
-    nodes.start(
-        "gdpsr_env", "env_node", "--ros-args", "-p", "visualize:=true", "-p", "seed:=2",
-    )  # fmt: skip
-    agent = nodes.start(
-        "gdpsr_agent", "agent_node", "--ros-args", "-p", "publish_markers:=true",
-        "-p", "first_batch:=10", "-p", "batch:=5", "-p", "n_estimators:=3",
-        "-p", "fqi_iterations:=5", "-p", "grow_iterations:=2", "-p", "eval_every:=0",
-        "-p", "max_trajectories:=40", "-p", f"checkpoint_dir:={tmp_path / 'run'}",
-        "-p", "sync_learning:=true",
-    )  # fmt: skip
-    # sync_learning: episodes 11-40 are acted with a learned policy. Without it the agent acts
-    # while it learns, and a fast machine acted all 40 before the first policy was installed,
-    # leaving no probabilities or greedy arrows to draw.
+    # Subscribe before the nodes start: the run takes a few seconds and the markers are
+    # volatile, so a subscription matched late could miss every array with beliefs.
     client = RosClient(ros_context)
     try:
         arrays = client.collect(MarkerArray, MARKERS_TOPIC, MARKERS_QOS)
+        nodes.start(
+            "gdpsr_env", "env_node", "--ros-args", "-p", "visualize:=true", "-p", "seed:=2",
+        )  # fmt: skip
+        # sync_learning: episodes 11-40 are acted with a learned policy. Without it the agent
+        # acts while it learns, and a fast machine acted all 40 before the first policy was
+        # installed, leaving no probabilities or greedy arrows to draw.
+        agent = nodes.start(
+            "gdpsr_agent", "agent_node", "--ros-args", "-p", "publish_markers:=true",
+            "-p", "first_batch:=10", "-p", "batch:=5", "-p", "n_estimators:=3",
+            "-p", "fqi_iterations:=5", "-p", "grow_iterations:=2", "-p", "eval_every:=0",
+            "-p", "max_trajectories:=40", "-p", f"checkpoint_dir:={tmp_path / 'run'}",
+            "-p", "sync_learning:=true",
+        )  # fmt: skip
 
         def with_beliefs():
             for a in reversed(list(arrays)):

@@ -35,9 +35,7 @@ def test_learning_cycles_latched_snapshot_and_runner(nodes, ros_context):
         # sync_learning: trajectories 21-40 are acted with a learned policy (greedy steps
         # below); acting while learning, a fast machine can reach the budget before the first
         # policy.
-        env, agent = start_pair(
-            nodes, "-p", "max_trajectories:=40", "-p", "sync_learning:=true"
-        )  # fmt: skip
+        env, agent = start_pair(nodes, "-p", "max_trajectories:=40", "-p", "sync_learning:=true")
         done = latest(box, lambda s: s.done, 120, f"the budget\n{nodes.log_of(agent)}")
         assert done.n_trajectories == 40 and done.iteration >= 2
         assert len(done.singular_values) >= 3 and done.singular_values[0] > 0

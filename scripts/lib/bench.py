@@ -422,7 +422,8 @@ def bench_fig2(args) -> dict:
     say(
         f"[fig2] 100 runs x 6 curves: {out['serial_hours_100']:.1f} h on one core, "
         f"{out['parallel_hours_100']:.1f} h on {cores} cores; 10 runs: "
-        f"{out['parallel_minutes_10']:.0f} min on {cores} cores"
+        f"{out['parallel_minutes_10']:.0f} min on {cores} cores; the runs measured took "
+        f"{out['measured_minutes']:.1f} min with {jobs} job(s)"
     )
     return out
 

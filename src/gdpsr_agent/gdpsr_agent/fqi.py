@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from functools import partial
-
 import numpy as np
+import scipy.sparse as sp
+import sklearn
 from sklearn.ensemble import ExtraTreesRegressor
+from sklearn.tree import ExtraTreeRegressor
 
 from gdpsr_agent.forest import FlatForest
 
@@ -215,55 +216,53 @@ class FittedQIteration:
         tree_seed = int(rng.integers(2**31 - 1))
         gamma = float(self.gamma)
         X = np.column_stack([states, actions.astype(np.float64)])
-        # Only the distinct successors of non-terminal transitions are ever evaluated (terminal
-        # ones are not bootstrapped); each is predicted once and its values shared. Many
-        # transitions lead to the same state (every trajectory starts at b1, paths repeat), so
-        # this is about 40 % fewer rows on GW-25, with identical targets.
+        # Q is only ever evaluated at the training inputs [s, a] and at the successors
+        # [s', a'] of non-terminal transitions (terminal ones are not bootstrapped). Both are
+        # rows [state, action] of the distinct states among s and s'; each is evaluated once
+        # per iteration and its values shared. Many transitions lead to the same state (every
+        # trajectory starts at b1, paths repeat, and s_t is s'_{t-1}), so on GW-25 this is
+        # about a third of the rows of evaluating both sets, with identical values.
         live = np.flatnonzero(~terminals)
-        successors, which = np.unique(next_states[live], axis=0, return_inverse=True)
+        distinct, which = np.unique(
+            np.vstack([states, next_states[live]]), axis=0, return_inverse=True
+        )
         which = which.reshape(-1)
-        X_next = state_action_inputs(successors, n_actions)  # (n_successors * A, k + 1)
+        X_eval = state_action_inputs(distinct, n_actions)  # (n_distinct * A, k + 1)
+        train_rows = which[:n] * n_actions + actions  # X[i] is X_eval[train_rows[i]]
+        successor_of = which[n:]  # s' of transition live[j] is distinct[successor_of[j]]
 
-        def targets(predict_next) -> np.ndarray:
-            # r + gamma max_a' Q(s', a') with Q given by predict_next() on the rows of X_next.
+        def targets(q_eval: np.ndarray) -> np.ndarray:
+            # r + gamma max_a' Q(s', a') with Q given on the rows of X_eval.
             y = rewards.copy()
             if live.size:
-                q_next = predict_next().reshape(-1, n_actions)
-                y[live] += gamma * q_next.max(axis=1)[which]
+                y[live] += gamma * q_eval.reshape(-1, n_actions).max(axis=1)[successor_of]
             return y
 
-        def grow(y: np.ndarray) -> ExtraTreesRegressor:
-            reg = ExtraTreesRegressor(
-                n_estimators=int(self.n_estimators),
-                min_samples_split=int(self.min_samples_split),
-                max_features=None,
-                bootstrap=False,
-                random_state=tree_seed,
-            )
-            return reg.fit(X, y)
-
+        trees = _ExtraTrees(
+            int(self.n_estimators), int(self.min_samples_split), tree_seed, X, X_eval
+        )
         n_grow = int(self.n_iterations) if self.mode == "refit" else int(self.grow_iterations)
-        reg = grow(rewards)  # Q_1: the targets of Q_0 = 0 are the rewards
-        q_train = reg.predict(X)
+        q_eval = trees.grow(rewards)  # Q_1: the targets of Q_0 = 0 are the rewards
+        q_train = q_eval[train_rows]
         delta = float(np.max(np.abs(q_train))) if n else 0.0
         converged = delta < float(self.tol)
         n_iter = 1
         frozen = None
         while n_iter < int(self.n_iterations) and not converged:
             if n_iter < n_grow:
-                reg = grow(targets(partial(reg.predict, X_next)))
-                q_new = reg.predict(X)
+                q_eval = trees.grow(targets(q_eval))
             else:
                 if frozen is None:
-                    frozen = _FrozenForest(reg, X, X_next)
-                frozen.refresh(targets(frozen.predict_next))
-                q_new = frozen.predict_train()
+                    frozen = _FrozenForest(trees.estimators, X_eval, train_rows)
+                q_eval = frozen.refresh(targets(q_eval))
             n_iter += 1
+            q_new = q_eval[train_rows]
             delta = float(np.max(np.abs(q_new - q_train)))
             q_train = q_new
             converged = delta < float(self.tol)
         if frozen is not None:
             frozen.write_back()
+        reg = trees.as_sklearn()
 
         self.regressor_ = reg
         self.forest_ = FlatForest.from_sklearn(reg)
@@ -293,45 +292,111 @@ class FittedQIteration:
         return self.forest_
 
 
+class _ExtraTrees:
+    """Grow-and-evaluate loop of one ``ExtraTreesRegressor`` configuration, without its overhead.
+
+    ``ExtraTreesRegressor(n_estimators, min_samples_split=..., max_features=None,
+    bootstrap=False, random_state=seed).fit(X, y)`` draws one seed per tree from
+    ``RandomState(seed)`` and fits ``ExtraTreeRegressor(min_samples_split=..., max_features=None,
+    random_state=that_seed)`` on ``float32(X)`` and ``y`` as a float64 column. This class does
+    exactly that, with the seeds drawn once and the inputs converted once, instead of cloning
+    and re-validating 25 estimators per growth (a third of the growth time on GW-25 plans);
+    the trees and their predictions are bit-for-bit those of the forest (tested).
+    """
+
+    def __init__(
+        self, n_estimators: int, min_samples_split: int, seed: int, X: np.ndarray, X_eval
+    ) -> None:
+        state = np.random.RandomState(seed)  # scikit-learn's derivation of the tree seeds
+        self.seeds = [int(state.randint(np.iinfo(np.int32).max)) for _ in range(n_estimators)]
+        self.min_samples_split = min_samples_split
+        self.n_features = X.shape[1]
+        self.X = np.asarray(X, dtype=np.float32)
+        self.X_eval = np.asarray(X_eval, dtype=np.float32)
+        self.estimators: list[ExtraTreeRegressor] = []
+
+    def grow(self, y: np.ndarray) -> np.ndarray:
+        """Fit new trees on targets ``y``; return their mean prediction on ``X_eval``."""
+        y = np.ascontiguousarray(np.reshape(y, (-1, 1)), dtype=np.float64)
+        trees = []
+        with sklearn.config_context(skip_parameter_validation=True):
+            for seed in self.seeds:
+                tree = ExtraTreeRegressor(
+                    min_samples_split=self.min_samples_split,
+                    max_features=None,
+                    random_state=seed,
+                )
+                trees.append(tree.fit(self.X, y, check_input=False))
+        self.estimators = trees
+        # Forest prediction: the trees' predictions summed in order, then divided.
+        out = np.zeros(self.X_eval.shape[0], dtype=np.float64)
+        for tree in trees:
+            out += tree.tree_.predict(self.X_eval)[:, 0]
+        out /= len(trees)
+        return out
+
+    def as_sklearn(self) -> ExtraTreesRegressor:
+        """The current trees as a fitted ``ExtraTreesRegressor`` (predict, apply)."""
+        reg = ExtraTreesRegressor(
+            n_estimators=len(self.estimators),
+            min_samples_split=self.min_samples_split,
+            max_features=None,
+            bootstrap=False,
+        )
+        reg.estimators_ = self.estimators
+        reg.n_features_in_ = self.n_features
+        reg.n_outputs_ = 1
+        return reg
+
+
 class _FrozenForest:
     """Leaf-value refresh of a fixed ensemble, on precomputed leaf indices."""
 
-    def __init__(self, reg: ExtraTreesRegressor, X: np.ndarray, X_next: np.ndarray) -> None:
-        self.reg = reg
-        trees = [est.tree_ for est in reg.estimators_]
+    def __init__(
+        self, trees: list[ExtraTreeRegressor], X_eval: np.ndarray, train_rows: np.ndarray
+    ) -> None:
+        self.trees = trees
         self.n_trees = len(trees)
-        sizes = np.array([t.node_count for t in trees], dtype=np.int64)
+        sizes = np.array([t.tree_.node_count for t in trees], dtype=np.int64)
         self.offsets = np.concatenate(([0], np.cumsum(sizes)))
-        self.value = np.concatenate([t.value[:, 0, 0] for t in trees])
-        # Global leaf index of every training input and of every [s', a], per tree.
-        self.leaf_train = reg.apply(X) + self.offsets[:-1]  # (n, M)
-        self.leaf_next = reg.apply(X_next) + self.offsets[:-1]  # (len(X_next), M)
-        self.counts = np.bincount(self.leaf_train.ravel(), minlength=self.value.shape[0])
+        self.value = np.concatenate([t.tree_.value[:, 0, 0] for t in trees])
+        # Global leaf index of every evaluation row, per tree; the training inputs' are rows
+        # of it (X[i] is X_eval[train_rows[i]]).
+        X32 = np.asarray(X_eval, dtype=np.float32)
+        leaf_eval = np.column_stack(
+            [t.tree_.apply(X32) + off for t, off in zip(trees, self.offsets[:-1], strict=True)]
+        )  # (len(X_eval), M), increasing along each row
+        leaf_train = leaf_eval[train_rows]  # (n, M)
+        n_nodes = self.value.size
+        # Both steps are sparse products with 0/1 matrices. Row i of `eval_leaves` holds the M
+        # leaves of X_eval[i] in tree order, so `eval_leaves @ value` sums the trees' values in
+        # the order the forest's predict does; row l of `leaf_samples` lists the training
+        # samples in leaf l in increasing order, so `leaf_samples @ y` is the per-leaf target
+        # sum in sample order. Both are therefore bit-identical to the loops they replace.
+        M = self.n_trees
+        self.eval_leaves = sp.csr_matrix(
+            (np.ones(leaf_eval.size), leaf_eval.ravel(), np.arange(0, leaf_eval.size + 1, M)),
+            shape=(leaf_eval.shape[0], n_nodes),
+        )
+        self.leaf_samples = sp.csr_matrix(
+            (np.ones(leaf_train.size), leaf_train.ravel(), np.arange(0, leaf_train.size + 1, M)),
+            shape=(leaf_train.shape[0], n_nodes),
+        ).T.tocsr()
+        self.counts = np.bincount(leaf_train.ravel(), minlength=n_nodes)
         self.has_samples = self.counts > 0
 
-    def _mean_over_trees(self, leaves: np.ndarray) -> np.ndarray:
-        values = self.value[leaves]
-        out = np.zeros(values.shape[0], dtype=np.float64)
-        for j in range(self.n_trees):
-            out += values[:, j]
-        return out / self.n_trees
-
-    def predict_train(self) -> np.ndarray:
-        return self._mean_over_trees(self.leaf_train)
-
-    def predict_next(self) -> np.ndarray:
-        return self._mean_over_trees(self.leaf_next)
-
-    def refresh(self, y: np.ndarray) -> None:
-        """Set every leaf to the mean target of its training samples."""
-        weights = np.repeat(y, self.n_trees)  # matches leaf_train.ravel() (sample-major)
-        sums = np.bincount(self.leaf_train.ravel(), weights=weights, minlength=self.value.size)
+    def refresh(self, y: np.ndarray) -> np.ndarray:
+        """Set every leaf to the mean target of its training samples; return Q on X_eval."""
+        sums = self.leaf_samples @ y
         self.value[self.has_samples] = sums[self.has_samples] / self.counts[self.has_samples]
+        out = self.eval_leaves @ self.value  # the forest's mean: values summed in tree order
+        out /= self.n_trees
+        return out
 
     def write_back(self) -> None:
         """Copy the refreshed values into the scikit-learn trees."""
-        for j, est in enumerate(self.reg.estimators_):
-            est.tree_.value[:, 0, 0] = self.value[self.offsets[j] : self.offsets[j + 1]]
+        for j, tree in enumerate(self.trees):
+            tree.tree_.value[:, 0, 0] = self.value[self.offsets[j] : self.offsets[j + 1]]
 
 
 def _check_states(states, k: int | None, name: str = "states") -> np.ndarray:

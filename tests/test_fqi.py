@@ -144,6 +144,70 @@ def test_growing_iterations_equal_the_textbook_loop(chain_data):
     np.testing.assert_array_equal(fqi.regressor_.predict(probe), reg.predict(probe))
 
 
+def _trajectory_like_data(seed: int, n: int = 400, k: int = 3):
+    """Continuous states where s_t is s'_{t-1} within episodes of 8 steps, as in a run."""
+    rng = np.random.default_rng(seed)
+    walk = np.round(rng.random((n + n // 8, k)), 3)  # rounded: repeated values and ties
+    states, next_states = [], []
+    for e in range(n // 8):
+        episode = walk[e * 9 : e * 9 + 9]
+        states.append(episode[:-1])
+        next_states.append(episode[1:])
+    states, next_states = np.vstack(states), np.vstack(next_states)
+    actions = rng.integers(0, 3, states.shape[0])
+    terminals = np.zeros(states.shape[0], dtype=bool)
+    terminals[7::8] = rng.random(terminals[7::8].size) < 0.5
+    rewards = np.where(terminals, 1.0, 0.0) + 0.01 * rng.standard_normal(states.shape[0])
+    return states, actions, rewards, next_states, terminals
+
+
+@pytest.mark.parametrize("mode", ["refit", "frozen"])
+def test_iterations_equal_the_textbook_loop_on_scikit_learns_forest(mode):
+    # The direct tree growth, the shared evaluation of training inputs and successors and
+    # the sparse leaf refresh must give bit for bit what the plain loop gives with
+    # ExtraTreesRegressor.fit / predict and a per-leaf mean: same trees, same Q.
+    from sklearn.ensemble import ExtraTreesRegressor
+
+    s, a, r, s2, term = _trajectory_like_data(4)
+    gamma, n_iter, n_grow = 0.9, 6, 3
+    fqi = FittedQIteration(
+        3, gamma=gamma, n_iterations=n_iter, grow_iterations=n_grow, mode=mode, tol=0.0,
+        random_state=21,
+    ).fit(s, a, r, s2, term)  # fmt: skip
+    assert fqi.n_iter_ == n_iter
+    tree_seed = int(np.random.default_rng(21).integers(2**31 - 1))
+    inputs, nxt = np.column_stack([s, a]), state_action_inputs(s2, 3)
+    y = r.copy()
+    frozen = None
+    for i in range(n_iter):
+        if mode == "refit" or i < n_grow:
+            reg = ExtraTreesRegressor(
+                n_estimators=25, min_samples_split=15, max_features=None, bootstrap=False,
+                random_state=tree_seed,
+            ).fit(inputs, y)  # fmt: skip
+        else:  # frozen: keep the trees, set every leaf to its samples' mean target
+            frozen = reg
+            leaves = reg.apply(inputs)
+            for j, est in enumerate(reg.estimators_):
+                ids, inv = np.unique(leaves[:, j], return_inverse=True)
+                est.tree_.value[ids, 0, 0] = np.bincount(inv, weights=y) / np.bincount(inv)
+        y = r + gamma * (~term) * reg.predict(nxt).reshape(-1, 3).max(axis=1)
+    assert (frozen is not None) == (mode == "frozen")
+    for ours, theirs in zip(fqi.regressor_.estimators_, reg.estimators_, strict=True):
+        for key in ("children_left", "children_right", "feature", "threshold"):
+            np.testing.assert_array_equal(getattr(ours.tree_, key), getattr(theirs.tree_, key))
+        leaf = ours.tree_.children_left < 0
+        np.testing.assert_allclose(
+            ours.tree_.value[leaf], theirs.tree_.value[leaf], rtol=0, atol=1e-12
+        )
+    probe = state_action_inputs(np.random.default_rng(3).random((60, 3)), 3)
+    if mode == "refit":  # no leaf means: the same floating-point operations throughout
+        np.testing.assert_array_equal(fqi.regressor_.predict(probe), reg.predict(probe))
+    np.testing.assert_allclose(
+        fqi.q_values(probe[::3, :3]).ravel(), reg.predict(probe), atol=1e-12
+    )
+
+
 def test_same_seed_same_q_and_different_seed_different_q(chain_data):
     _, (s, a, r, s2, term) = chain_data
     X, X2 = one_hot(s), one_hot(s2)

@@ -268,6 +268,11 @@ def bench_ros(args) -> dict:
         "the agent's first status), success "
         f"{ros.points[-1][1] if ros.points else float('nan'):.2f}"
     )
+    same = _replay_in_process(task, out_dir / "learn")
+    say(
+        f"[ros] the ROS run's own trajectories in-process (same batches, same FQI work): "
+        f"{same['seconds']:.1f} s, success {same['success']:.2f}"
+    )
     rate = _dds_steps(args, out_dir / "steps", record=True)
     plain = _dds_steps(args, out_dir / "steps-off", record=False)
     rate.update({f"{k}_no_recording": v for k, v in plain.items()})
@@ -275,19 +280,58 @@ def bench_ros(args) -> dict:
         "budget": args.ros_budget,
         "in_process_seconds": local.seconds,
         "ros_seconds": ros.seconds,
-        "ratio": ros.seconds / local.seconds,
+        "same_data_seconds": same["seconds"],
+        "same_data_success": same["success"],
+        "ratio": ros.seconds / same["seconds"],
+        "ratio_independent": ros.seconds / local.seconds,
         "startup_seconds": startup,
-        "ratio_after_startup": (ros.seconds - startup) / local.seconds,
+        "ratio_after_startup": (ros.seconds - startup) / same["seconds"],
         "ros_success": ros.points[-1][1] if ros.points else None,
         "local_success": local.points[-1][1],
         **rate,
     }
     say(
-        f"[ros] ROS / in-process = {out['ratio']:.2f}x; env<->agent "
+        f"[ros] ROS / same run in-process = {out['ratio']:.2f}x (ROS / the independent "
+        f"in-process run {out['ratio_independent']:.2f}x); env<->agent "
         f"{rate['steps_per_second']:.0f} steps/s over DDS recording the bag, "
         f"{rate['steps_per_second_no_recording']:.0f} steps/s without"
     )
     return out
+
+
+def _replay_in_process(task, run_dir: Path) -> dict:
+    """The ROS run's own learning in-process: its trajectories, its batches, its evaluations.
+
+    The nodes draw their random numbers differently from ``run_learning`` (two processes
+    cannot share one stream), so an in-process run of the same seed learns from other
+    trajectories and does a different amount of FQI work. This replays the agent's recorded
+    trajectories (its checkpoint) through a learner with the agent's parameters, in the
+    agent's schedule (first batch, then batches of ``batch``, each one learned and planned
+    before the next, as ``sync_learning`` does), evaluating at the same budgets on as many
+    in-process episodes; it also samples each batch in-process with the learner's behaviour
+    policy (and drops it), so acting costs what it costs in-process. Only the DDS
+    round trips, the nodes and the recording are left out: what the ratio measures.
+    """
+    from gdpsr_agent.checkpoint import load_checkpoint
+    from gdpsr_agent.learner import GoalDirectedLearner, evaluate
+
+    agent, trajectories, info = load_checkpoint(run_dir / "checkpoint")
+    params = info["metadata"]["params"]
+    pomdp = _world(task.world)
+    learner = GoalDirectedLearner(**agent.get_params())
+    rng = np.random.default_rng(task.seed)
+    first, size = int(params["first_batch"]), int(params["batch"])
+    n_eval, every = int(task.options.get("n_eval", 100)), int(task.eval_every)
+    bounds = [0, *range(first, len(trajectories), size), len(trajectories)]
+    t0 = time.perf_counter()
+    success = float("nan")
+    for start, end in zip(bounds, bounds[1:], strict=False):
+        learner.sample(pomdp, end - start, rng)  # in-process acting, for its cost
+        learner.partial_fit(trajectories[start:end])
+        learner.plan()
+        if end % every == 0 or end == len(trajectories):
+            success = evaluate(pomdp, learner.model_, learner.q_, n_eval, rng)
+    return {"seconds": time.perf_counter() - t0, "success": success}
 
 
 def _dds_steps(args, run_dir: Path, record: bool) -> dict:
@@ -742,14 +786,21 @@ def write_markdown(path: Path, res: dict, args) -> None:
         L += [
             "## Through the ROS nodes vs in-process",
             "",
-            f"Adaptive GW-25, ε = 0.2, {r['budget']} trajectories, 100 FQI iterations: "
-            f"in-process {r['in_process_seconds']:.1f} s (success "
-            f"{r['local_success']:.2f}), through the env and agent nodes "
+            f"Adaptive GW-25, ε = 0.2, {r['budget']} trajectories, 100 FQI iterations, "
+            "evaluated at half and at the end: through the env and agent nodes "
             f"{r['ros_seconds']:.1f} s including node start-up and discovery (success "
-            f"{_fmt(r['ros_success'])}; the nodes seed from one integer, so the random "
-            f"numbers differ). Ratio {r['ratio']:.2f}×; without the "
-            f"{r.get('startup_seconds', 0):.1f} s from launch to the agent's first status "
-            f"(process start, imports, discovery) {r.get('ratio_after_startup', 0):.2f}×.",
+            f"{_fmt(r['ros_success'])}). The same run in-process — the agent's own "
+            "trajectories (from its checkpoint) learned in its batches with its parameters, "
+            "so the same FQI work, each batch also sampled in-process for the cost of acting, "
+            f"the same evaluations — {_fmt(r.get('same_data_seconds'), '.1f')} s. Ratio "
+            f"**{r['ratio']:.2f}×**; without the {r.get('startup_seconds', 0):.1f} s from "
+            "launch to the agent's first status (process start, imports, discovery) "
+            f"{r.get('ratio_after_startup', 0):.2f}×. An independent in-process run of the "
+            f"same seed took {r['in_process_seconds']:.1f} s (success "
+            f"{r['local_success']:.2f}; ratio {_fmt(r.get('ratio_independent'))}×): the nodes "
+            "draw their random numbers differently, so it learns from other trajectories, "
+            "and its FQI work differs from the ROS run's by as much as the ROS overhead "
+            "itself; that is why the ratio is taken on the same data.",
             "",
             f"Env↔agent steps over DDS on loopback while the agent acts at random (regular "
             f"mode, no planning in the window): {r.get('steps_measured', 0)} steps in "
@@ -854,14 +905,20 @@ def write_markdown(path: Path, res: dict, args) -> None:
 
 
 PROFILE_NOTE = (
-    "pyinstrument (`scripts/bench --profile`) on an adaptive GW-25 run: nearly all the time is "
-    "in fitted Q iteration, and within it in scikit-learn's `ExtraTreesRegressor.fit` of the "
-    "10 growing iterations of every plan (one plan per batch of 10 trajectories, so 51 plans "
-    "for 600 trajectories, each on every stored trajectory); the frozen leaf refreshes "
-    "(`np.bincount` over fixed leaf indices) and forest predictions are a small share. The "
-    "online TPSR update, the filtering of all stored trajectories and the lockstep sampling "
-    "and evaluation are a few percent together. So the lever is the number of tree growths per "
-    "plan (grow_iterations) and the number of plans, not the model update."
+    "pyinstrument on one adaptive GW-25 run of 600 trajectories (seed 0; `scripts/bench "
+    "--profile` runs the same at `--profile-budget`), 36.6 s under the profiler: 74 % is "
+    "scikit-learn's Cython tree builder (`ExtraTreeRegressor._fit`: 25 trees per growth, 10 "
+    "growths per plan, one plan per batch of 10 trajectories, so 51 plans, each on every "
+    "stored trajectory); 10 % the new trees' predictions on the distinct [state, action] "
+    "rows; 7 % the frozen iterations (leaf indices once per plan, then two sparse products "
+    "per iteration); the online TPSR update 2 %, sampling and evaluation 3 %, imports the "
+    "rest. Before the FQI changes of 2026-12-17 the same run took 50.1 s under the profiler: "
+    "cloning and re-validating the 25-tree forest at every growth was a third of the growth "
+    "time, and the training inputs were predicted separately from the successors. Those are "
+    "gone and the results are bit-for-bit the same (the committed runs reproduce exactly); "
+    "what is left is the tree builder itself, so the remaining levers change the algorithm "
+    "(growths per plan, trees per forest, plans per run), which this project has not done "
+    "to meet a speed target (EXPERIMENTS.md, *Ablation: growing iterations*)."
 )
 
 

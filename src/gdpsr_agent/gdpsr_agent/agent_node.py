@@ -656,13 +656,14 @@ class AgentNode(EpisodeNode):
 
     # ---- checkpoints ---------------------------------------------------------------------------
     def _save(self, prefix: str) -> tuple[str, int]:
-        with self._learn_lock, self._lock:
-            return save_checkpoint(
-                prefix,
-                self.learner,
-                self.session.trajectories,
-                {"world": self.env_world, "params": dict(self.p)},
-            )
+        # The learner only changes under the learning lock; the session's trajectories are
+        # copied under the session lock, and the file is written without it, so acting does
+        # not wait for the disk (~25 ms at 600 trajectories, after every plan).
+        with self._learn_lock:
+            with self._lock:
+                trajectories = list(self.session.trajectories)
+                metadata = {"world": self.env_world, "params": dict(self.p)}
+            return save_checkpoint(prefix, self.learner, trajectories, metadata)
 
     def _load(self, prefix: str) -> tuple[int, int]:
         learner, trajectories, _info = load_checkpoint(prefix)

@@ -7,6 +7,8 @@ malformed snapshot raises ``ValueError`` and nothing is installed.
 
 from __future__ import annotations
 
+from array import array
+
 import numpy as np
 
 from gdpsr_agent.forest import FlatForest
@@ -24,20 +26,35 @@ def policy_to_snapshot(policy: InstalledPolicy, discount: float) -> PolicySnapsh
     msg.rank = m.k
     msg.n_actions = m.n_actions
     msg.n_observations = m.n_observations
-    msg.b1 = m.b1.tolist()
-    msg.b_inf = m.b_inf.tolist()
-    msg.operators = m.B.ravel().tolist()
+    msg.b1 = _doubles(m.b1)
+    msg.b_inf = _doubles(m.b_inf)
+    msg.operators = _doubles(m.B)
     msg.min_normalizer = float(m.min_normalizer)
     msg.n_trees = f.n_trees
     msg.n_features = f.n_features
-    msg.tree_offsets = f.tree_offsets.tolist()
-    msg.children_left = f.children_left.tolist()
-    msg.children_right = f.children_right.tolist()
-    msg.feature = f.feature.tolist()
-    msg.threshold = f.threshold.tolist()
-    msg.value = f.value.tolist()
+    msg.tree_offsets = _int64s(f.tree_offsets)
+    msg.children_left = _int64s(f.children_left)
+    msg.children_right = _int64s(f.children_right)
+    msg.feature = _int64s(f.feature)
+    msg.threshold = _doubles(f.threshold)
+    msg.value = _doubles(f.value)
     msg.discount = float(discount)
     return msg
+
+
+def _doubles(a: np.ndarray) -> array:
+    """A ``float64[]`` field's value: an ``array('d')`` (set and serialised as one buffer).
+
+    Lists (``ndarray.tolist()``) are checked element by element by the message's setter and
+    converted one by one when published: ~120 ms for a 600-trajectory forest, paid by the
+    agent with its session locked, against ~1 ms this way.
+    """
+    return array("d", np.ascontiguousarray(a, dtype=np.float64).ravel().tobytes())
+
+
+def _int64s(a: np.ndarray) -> array:
+    """An ``int64[]`` field's value: an ``array('q')`` (see :func:`_doubles`)."""
+    return array("q", np.ascontiguousarray(a, dtype=np.int64).ravel().tobytes())
 
 
 def snapshot_to_policy(msg: PolicySnapshot) -> InstalledPolicy:

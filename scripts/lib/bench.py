@@ -461,6 +461,21 @@ def bench_fig2(args) -> dict:
         "measured_minutes": sum(wall.values()) / 60,
         "measured_runs": min(measured.values(), default=0),
     }
+    # GW-47's runs 0-9 find no goal; a run that does takes several times longer. The committed
+    # 100-run Figure 2(d) carries its own times: the 100-run figure with GW-47 at that mix.
+    committed = ROOT / "docs" / "results" / "fig2d" / "summary.json"
+    if committed.is_file():
+        mix = {
+            f"gw47 {c['mode']}" + ("" if c["epsilon"] is None else f" eps={c['epsilon']:g}"): (
+                c["seconds_per_run"]
+            )
+            for c in json.loads(committed.read_text())["curves"]
+        }
+        if set(mix) <= set(per_run):
+            with_mix = {**per_run, **mix}
+            out["committed_gw47_seconds_per_run"] = mix
+            out["committed_gw47_runs"] = json.loads(committed.read_text())["curves"][0]["runs"]
+            out["parallel_hours_100_committed_mix"] = 100 * sum(with_mix.values()) / cores / 3600
     for key, v in per_run.items():
         say(f"[fig2] {key:24s} {v:6.1f} s per run ({measured[key]} runs)")
     say(
@@ -675,10 +690,11 @@ def write_markdown(path: Path, res: dict, args) -> None:
         )
     if "fig2" in res:
         g = res["fig2"]
+        hours = g.get("parallel_hours_100_committed_mix", g["parallel_hours_100"])
+        how = "GW-47 at its committed 100 runs' mix" if "committed_gw47_runs" in g else "runs 0–9"
         L.append(
             f"| Figure 2 at 100 runs (6 curves), {g['cores']} cores | ≤ 1 h | "
-            f"{g['parallel_hours_100']:.1f} h (extrapolated) | "
-            f"{'yes' if g['parallel_hours_100'] <= 1 else 'no'} |"
+            f"{hours:.2f} h (extrapolated; {how}) | {'yes' if hours <= 1 else 'no'} |"
         )
         direct = g.get("measured_runs") == 10 and g.get("jobs") == g["cores"]
         minutes = g["measured_minutes"] if direct else g["parallel_minutes_10"]
@@ -834,12 +850,22 @@ def write_markdown(path: Path, res: dict, args) -> None:
             "`--scheduler`). The 10-run version: "
             f"{g['parallel_minutes_10']:.0f} min on {g['cores']} cores by the same sum; the "
             f"runs measured here ({g.get('measured_runs', '?')} per curve, {g['jobs']} job(s) at "
-            f"a time) took {_fmt(g.get('measured_minutes'), '.1f')} min of wall time. GW-47's "
-            "seconds per run have a heavy tail (a run whose exploration finds the goal takes "
-            "100-180 s instead of 5 s), so a few runs per curve can under- or overstate it; "
-            "EXPERIMENTS.md has the committed runs' own times.",
+            f"a time) took {_fmt(g.get('measured_minutes'), '.1f')} min of wall time.",
             "",
         ]
+        if "parallel_hours_100_committed_mix" in g:
+            mix = g["committed_gw47_seconds_per_run"]
+            L += [
+                "GW-47's seconds per run have a heavy tail: a run whose exploration finds the "
+                "goal takes several times longer, and runs 0–9 find none, so the sum above "
+                f"understates 100 runs. The committed {g['committed_gw47_runs']}-run Figure 2(d) "
+                "(`docs/results/fig2d`, with the times of the run that produced it) took "
+                + ", ".join(f"{v:.1f} s ({k})" for k, v in mix.items())
+                + " per run; with those for GW-47 and this run's GW-25 times, the full Figure 2 "
+                f"at 100 runs is **{g['parallel_hours_100_committed_mix']:.2f} h** on "
+                f"{g['cores']} cores.",
+                "",
+            ]
     for key in ("memory", "memory_oneshot"):
         if key not in res:
             continue

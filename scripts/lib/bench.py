@@ -748,7 +748,9 @@ def write_markdown(path: Path, res: dict, args) -> None:
             f"Ratio {f['ratio']:.1f}×; success difference {f['success_gap']:+.3f} (standard "
             f"error {f['success_gap_se']:.3f}). The ratio is bounded by the iteration counts: "
             "frozen still grows 10 forests, refit grows one per iteration it runs, so "
-            "the speed-up is at most about iterations/10 plus the cheap leaf refreshes.",
+            "the speed-up is at most about iterations/10 plus the cheap leaf refreshes; "
+            "it sits near 10× and one run of this script can land on either side of the "
+            "target.",
             "",
         ]
         if "frozen_grow5" in f:
@@ -814,9 +816,13 @@ def write_markdown(path: Path, res: dict, args) -> None:
             f"{r.get('ratio_after_startup', 0):.2f}×. An independent in-process run of the "
             f"same seed took {r['in_process_seconds']:.1f} s (success "
             f"{r['local_success']:.2f}; ratio {_fmt(r.get('ratio_independent'))}×): the nodes "
-            "draw their random numbers differently, so it learns from other trajectories, "
-            "and its FQI work differs from the ROS run's by as much as the ROS overhead "
-            "itself; that is why the ratio is taken on the same data.",
+            "draw their random numbers differently, so it learns from other trajectories "
+            "and does a different amount of FQI work; the ratio is taken on the same data. "
+            "What the nodes add "
+            f"({r['ros_seconds'] - r.get('same_data_seconds', r['ros_seconds']):.1f} s) is "
+            "their start-up and the lockstep DDS round trips of every training and "
+            "evaluation step (at about the rate below, plus the decision; every step goes "
+            "through both nodes' executors), which do not shrink when learning gets faster.",
             "",
             f"Env↔agent steps over DDS on loopback while the agent acts at random (regular "
             f"mode, no planning in the window): {r.get('steps_measured', 0)} steps in "

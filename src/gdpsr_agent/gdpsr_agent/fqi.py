@@ -253,7 +253,7 @@ class FittedQIteration:
                 q_eval = trees.grow(targets(q_eval))
             else:
                 if frozen is None:
-                    frozen = _FrozenForest(trees.estimators, X_eval, train_rows)
+                    frozen = _FrozenForest(trees.estimators, trees.leaves, train_rows)
                 q_eval = frozen.refresh(targets(q_eval))
             n_iter += 1
             q_new = q_eval[train_rows]
@@ -314,6 +314,7 @@ class _ExtraTrees:
         self.X = np.asarray(X, dtype=np.float32)
         self.X_eval = np.asarray(X_eval, dtype=np.float32)
         self.estimators: list[ExtraTreeRegressor] = []
+        self.leaves: list[np.ndarray] = []  # leaf of every X_eval row in each tree
 
     def grow(self, y: np.ndarray) -> np.ndarray:
         """Fit new trees on targets ``y``; return their mean prediction on ``X_eval``."""
@@ -328,10 +329,12 @@ class _ExtraTrees:
                 )
                 trees.append(tree.fit(self.X, y, check_input=False))
         self.estimators = trees
-        # Forest prediction: the trees' predictions summed in order, then divided.
+        # Forest prediction: the trees' predictions summed in order, then divided. The leaf
+        # indices are kept: a frozen phase starting from these trees needs exactly them.
+        self.leaves = [tree.tree_.apply(self.X_eval) for tree in trees]
         out = np.zeros(self.X_eval.shape[0], dtype=np.float64)
-        for tree in trees:
-            out += tree.tree_.predict(self.X_eval)[:, 0]
+        for tree, leaf in zip(trees, self.leaves, strict=True):
+            out += tree.tree_.value[leaf, 0, 0]
         out /= len(trees)
         return out
 
@@ -353,7 +356,7 @@ class _FrozenForest:
     """Leaf-value refresh of a fixed ensemble, on precomputed leaf indices."""
 
     def __init__(
-        self, trees: list[ExtraTreeRegressor], X_eval: np.ndarray, train_rows: np.ndarray
+        self, trees: list[ExtraTreeRegressor], leaves: list[np.ndarray], train_rows: np.ndarray
     ) -> None:
         self.trees = trees
         self.n_trees = len(trees)
@@ -362,9 +365,8 @@ class _FrozenForest:
         self.value = np.concatenate([t.tree_.value[:, 0, 0] for t in trees])
         # Global leaf index of every evaluation row, per tree; the training inputs' are rows
         # of it (X[i] is X_eval[train_rows[i]]).
-        X32 = np.asarray(X_eval, dtype=np.float32)
         leaf_eval = np.column_stack(
-            [t.tree_.apply(X32) + off for t, off in zip(trees, self.offsets[:-1], strict=True)]
+            [leaf + off for leaf, off in zip(leaves, self.offsets[:-1], strict=True)]
         )  # (len(X_eval), M), increasing along each row
         leaf_train = leaf_eval[train_rows]  # (n, M)
         n_nodes = self.value.size

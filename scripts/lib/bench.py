@@ -700,7 +700,7 @@ def write_markdown(path: Path, res: dict, args) -> None:
         minutes = g["measured_minutes"] if direct else g["parallel_minutes_10"]
         L.append(
             f"| Figure 2 at 10 runs, {g['cores']} cores | ≤ 5 min | "
-            f"{minutes:.0f} min ({'measured' if direct else 'extrapolated'}) | "
+            f"{minutes:.1f} min ({'measured' if direct else 'extrapolated'}) | "
             f"{'yes' if minutes <= 5 else 'no'} |"
         )
     L.append("")

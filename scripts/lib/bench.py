@@ -20,6 +20,7 @@ Prints every number and writes ``BENCHMARKS.md``. Sections (``--only`` picks som
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import multiprocessing as mp
 import os
@@ -325,7 +326,7 @@ def _replay_in_process(task, run_dir: Path) -> dict:
     bounds = [0, *range(first, len(trajectories), size), len(trajectories)]
     t0 = time.perf_counter()
     success = float("nan")
-    for start, end in zip(bounds, bounds[1:], strict=False):
+    for start, end in itertools.pairwise(bounds):
         learner.sample(pomdp, end - start, rng)  # in-process acting, for its cost
         learner.partial_fit(trajectories[start:end])
         learner.plan()
@@ -407,6 +408,12 @@ def _dds_steps(args, run_dir: Path, record: bool) -> dict:
 FIG2_CURVES = [("adaptive", 0.2), ("adaptive", 0.5), ("regular", None)]
 
 
+def _curve_key(world: str, curve: dict) -> str:
+    """``"gw25 adaptive eps=0.2"``: a summary.json curve's name in the fig2 section."""
+    eps = curve["epsilon"]
+    return f"{world} {curve['mode']}" + ("" if eps is None else f" eps={eps:g}")
+
+
 def bench_fig2(args) -> dict:
     """Seconds per run of every Figure 2 curve; the full figure's time at 100 runs."""
     from gdpsr_agent import experiment as ex
@@ -422,9 +429,7 @@ def bench_fig2(args) -> dict:
             spec = json.loads(summary.with_name("spec.json").read_text())
             wall[world] = float(spec.get("seconds", float("nan")))
             for c in data["curves"]:
-                key = f"{world} {c['mode']}" + (
-                    "" if c["epsilon"] is None else f" eps={c['epsilon']:g}"
-                )
+                key = _curve_key(world, c)
                 per_run[key], measured[key] = c["seconds_per_run"], c["runs"]
             say(f"[fig2] {world}: read {summary}")
             continue
@@ -440,9 +445,7 @@ def bench_fig2(args) -> dict:
         result = ex.run_experiment(spec, jobs=jobs)
         wall[world] = result.seconds
         for c in result.summary()["curves"]:
-            key = f"{world} {c['mode']}" + (
-                "" if c["epsilon"] is None else f" eps={c['epsilon']:g}"
-            )
+            key = _curve_key(world, c)
             per_run[key], measured[key] = c["seconds_per_run"], c["runs"]
     serial_100 = 100 * sum(per_run.values())
     cores = os.cpu_count() or 1
@@ -465,16 +468,12 @@ def bench_fig2(args) -> dict:
     # 100-run Figure 2(d) carries its own times: the 100-run figure with GW-47 at that mix.
     committed = ROOT / "docs" / "results" / "fig2d" / "summary.json"
     if committed.is_file():
-        mix = {
-            f"gw47 {c['mode']}" + ("" if c["epsilon"] is None else f" eps={c['epsilon']:g}"): (
-                c["seconds_per_run"]
-            )
-            for c in json.loads(committed.read_text())["curves"]
-        }
+        curves = json.loads(committed.read_text())["curves"]
+        mix = {_curve_key("gw47", c): c["seconds_per_run"] for c in curves}
         if set(mix) <= set(per_run):
             with_mix = {**per_run, **mix}
             out["committed_gw47_seconds_per_run"] = mix
-            out["committed_gw47_runs"] = json.loads(committed.read_text())["curves"][0]["runs"]
+            out["committed_gw47_runs"] = curves[0]["runs"]
             out["parallel_hours_100_committed_mix"] = 100 * sum(with_mix.values()) / cores / 3600
     for key, v in per_run.items():
         say(f"[fig2] {key:24s} {v:6.1f} s per run ({measured[key]} runs)")

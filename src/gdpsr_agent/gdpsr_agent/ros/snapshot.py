@@ -46,8 +46,8 @@ def _doubles(a: np.ndarray) -> array:
     """A ``float64[]`` field's value: an ``array('d')`` (set and serialised as one buffer).
 
     Lists (``ndarray.tolist()``) are checked element by element by the message's setter and
-    converted one by one when published: ~120 ms for a 600-trajectory forest, paid by the
-    agent with its session locked, against ~1 ms this way.
+    converted one by one when published: ~125 ms to build and serialise the snapshot of a
+    600-trajectory forest, paid by the agent with its session locked, against ~35 ms this way.
     """
     return array("d", np.ascontiguousarray(a, dtype=np.float64).ravel().tobytes())
 

@@ -165,6 +165,15 @@ class RosClient:
         self.node.destroy_node()
 
 
+def wait_for_publisher(client: RosClient, topic: str, timeout: float = 30.0) -> None:
+    """Wait until ``client`` sees a publisher of ``topic`` (discovery can take seconds).
+
+    For volatile topics of a short run: start the publishing node, wait, then start what
+    makes it publish.
+    """
+    wait_for(lambda: client.node.count_publishers(topic), timeout, f"a {topic} publisher")
+
+
 def statuses(client: RosClient):
     """Collect the agent's ``learning_status`` messages (a live list)."""
     from gdpsr_env.ros import interface as itf

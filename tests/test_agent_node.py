@@ -5,14 +5,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from rosutil import FAST_AGENT as FAST
-from rosutil import RosClient, set_parameters, statuses, wait_for
+from rosutil import RosClient, set_parameters, statuses, wait_for, wait_for_publisher
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
-def start_pair(nodes, *agent_args, env_args=()):
-    env = nodes.start("gdpsr_env", "env_node", "--ros-args", "-p", "seed:=5", *env_args)
+def start_pair(nodes, *agent_args, env_args=(), before_env=None):
+    """Start an env and an agent node; ``before_env``: start the agent first and call it
+    before the env starts (nothing is acted until then)."""
+    env = None
+    if before_env is None:
+        env = nodes.start("gdpsr_env", "env_node", "--ros-args", "-p", "seed:=5", *env_args)
     agent = nodes.start("gdpsr_agent", "agent_node", "--ros-args", *FAST, *agent_args)
+    if env is None:
+        before_env()
+        env = nodes.start("gdpsr_env", "env_node", "--ros-args", "-p", "seed:=5", *env_args)
     return env, agent
 
 
@@ -26,16 +33,23 @@ def test_learning_cycles_latched_snapshot_and_runner(nodes, ros_context):
     from gdpsr_env.ros import interface as itf
     from gdpsr_msgs.msg import EvaluationResult, FilterState, PolicySnapshot
 
-    # Subscribe before the nodes start: the whole run takes a second or two, and FilterState
-    # (volatile telemetry) is only sent to subscribers already matched.
+    # The whole run takes a second or two, and FilterState (volatile telemetry) is only sent
+    # to subscribers already matched: the env starts once the agent's publisher is matched
+    # here (discovery can take seconds).
     client = RosClient(ros_context)
     try:
         box = statuses(client)
         steps = client.collect(FilterState, itf.FILTER_STATE_TOPIC, itf.TELEMETRY_QOS)
+
+        def matched() -> None:
+            wait_for_publisher(client, itf.FILTER_STATE_TOPIC)
+
         # sync_learning: trajectories 21-40 are acted with a learned policy (greedy steps
         # below); acting while learning, a fast machine can reach the budget before the first
         # policy.
-        env, agent = start_pair(nodes, "-p", "max_trajectories:=40", "-p", "sync_learning:=true")
+        env, agent = start_pair(
+            nodes, "-p", "max_trajectories:=40", "-p", "sync_learning:=true", before_env=matched
+        )
         done = latest(box, lambda s: s.done, 120, f"the budget\n{nodes.log_of(agent)}")
         assert done.n_trajectories == 40 and done.iteration >= 2
         assert len(done.singular_values) >= 3 and done.singular_values[0] > 0
@@ -88,24 +102,27 @@ def test_control_loop_keeps_stepping_during_a_learning_cycle(nodes, ros_context)
     # Tiger pays a reward at every step, and refit mode with every iteration run makes each
     # replan long enough to watch (about 1 s with 8 trees on an idle machine: the default 25
     # trees only made the test 3x slower).
-    env, agent = start_pair(
-        nodes,
-        "-p",
-        "fqi_mode:=refit",
-        "-p",
-        "fqi_iterations:=40",
-        "-p",
-        "fqi_tol:=0.0",
-        "-p",
-        "max_trajectories:=0",
-        "-p",
-        "n_estimators:=8",
-        env_args=("-p", "world:=tiger", "-p", "max_steps:=10"),
-    )
+    # Cycles 1 and 2 are read from the statuses and steps as they come: the env starts once
+    # the agent's publishers are matched here.
     client = RosClient(ros_context)
     try:
         box = statuses(client)
         steps = client.collect(FilterState, itf.FILTER_STATE_TOPIC, itf.TELEMETRY_QOS)
+        env, agent = start_pair(
+            nodes,
+            "-p",
+            "fqi_mode:=refit",
+            "-p",
+            "fqi_iterations:=40",
+            "-p",
+            "fqi_tol:=0.0",
+            "-p",
+            "max_trajectories:=0",
+            "-p",
+            "n_estimators:=8",
+            env_args=("-p", "world:=tiger", "-p", "max_steps:=10"),
+            before_env=lambda: wait_for_publisher(client, itf.FILTER_STATE_TOPIC),
+        )
         latest(box, lambda s: s.iteration >= 3, 180, f"three cycles\n{nodes.log_of(agent)}")
         cycles = {}
         for s in box:

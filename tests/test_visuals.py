@@ -201,20 +201,18 @@ def test_env_node_publishes_visuals(nodes, ros_context):
 
 @pytest.mark.ros
 def test_agent_publishes_episode_markers_and_records_the_visuals(nodes, ros_context, tmp_path):
-    from rosutil import RosClient
+    from rosutil import RosClient, wait_for_publisher
     from visualization_msgs.msg import Marker, MarkerArray
 
     from gdpsr_agent.recording import read_bag
     from gdpsr_agent.ros.markers import ID_STRIDE, MARKERS_QOS, MARKERS_TOPIC
 
-    # Subscribe before the nodes start: the run takes a few seconds and the markers are
-    # volatile, so a subscription matched late could miss every array with beliefs.
+    # The run takes a few seconds and the markers are volatile, so a subscription matched
+    # late could miss every array with beliefs: the env starts once the agent's markers
+    # publisher is matched here.
     client = RosClient(ros_context)
     try:
         arrays = client.collect(MarkerArray, MARKERS_TOPIC, MARKERS_QOS)
-        nodes.start(
-            "gdpsr_env", "env_node", "--ros-args", "-p", "visualize:=true", "-p", "seed:=2",
-        )  # fmt: skip
         # sync_learning: episodes 11-40 are acted with a learned policy. Without it the agent
         # acts while it learns, and a fast machine acted all 40 before the first policy was
         # installed, leaving no probabilities or greedy arrows to draw.
@@ -224,6 +222,10 @@ def test_agent_publishes_episode_markers_and_records_the_visuals(nodes, ros_cont
             "-p", "fqi_iterations:=5", "-p", "grow_iterations:=2", "-p", "eval_every:=0",
             "-p", "max_trajectories:=40", "-p", f"checkpoint_dir:={tmp_path / 'run'}",
             "-p", "sync_learning:=true",
+        )  # fmt: skip
+        wait_for_publisher(client, MARKERS_TOPIC)
+        nodes.start(
+            "gdpsr_env", "env_node", "--ros-args", "-p", "visualize:=true", "-p", "seed:=2",
         )  # fmt: skip
 
         def with_beliefs():

@@ -140,11 +140,13 @@ def build_spec(args: argparse.Namespace) -> ex.ExperimentSpec:
 def ros_run(task: ex.RunTask, run_dir: Path, timeout: float = 3600.0) -> ex.RunResult:
     """One run through the env and agent nodes (``scripts/run``), watched over ROS 2.
 
-    The nodes seed themselves from one integer (``seed + run``), so the run is the same
-    learning loop as in-process but not the same random numbers.
+    The run ends when the agent's latched status says done; its evaluations are read from the
+    agent's bag afterwards. The nodes seed themselves from one integer (``seed + run``), so
+    the run is the same learning loop as in-process but not the same random numbers.
     """
     from demo import Watcher, write_params
     from launcher import Launch
+    from watch import read_bag, success_curve
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if (run_dir / "params.yaml").is_file():  # this run's folder from an earlier experiment:
@@ -183,17 +185,14 @@ def ros_run(task: ex.RunTask, run_dir: Path, timeout: float = 3600.0) -> ex.RunR
                 raise TimeoutError(f"ROS run did not finish in {timeout} s")
             time.sleep(0.05)
         seconds = time.perf_counter() - t0
-        with watcher.lock:
-            statuses = list(watcher.statuses)
     finally:
         launch.stop_all()
         watcher.close()
-    points, seen = [], set()
-    for m in statuses:
-        if m.eval_episodes and m.last_success_trajectories not in seen:
-            seen.add(m.last_success_trajectories)
-            points.append((int(m.last_success_trajectories), float(m.last_success)))
-    points.sort()
+    # The evaluations from the agent's bag, which records every status it publishes: a
+    # subscriber gets the ones published after discovery matched it (that can take seconds)
+    # and only the latest of those before.
+    statuses = [m for kind, m in read_bag(run_dir / "bag") if kind == "learning"]
+    points = sorted(dict(success_curve(statuses)).items())
     elapsed = [seconds * n / task.budget for n, _ in points]
     result = ex.RunResult(
         task.world, task.method, task.epsilon, task.run, task.seed, points, elapsed, seconds

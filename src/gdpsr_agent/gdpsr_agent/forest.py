@@ -13,6 +13,9 @@ import numpy as np
 
 __all__ = ["FlatForest"]
 
+#: Tree levels :meth:`FlatForest.apply` descends between two checks for finished descents.
+LEVELS_PER_PASS = 4
+
 #: Keys of :meth:`FlatForest.to_arrays` (and of :meth:`FlatForest.from_arrays`).
 ARRAY_KEYS = (
     "n_features",
@@ -85,6 +88,16 @@ class FlatForest:
             arr.flags.writeable = False
             set_(self, name, arr)
         self._validate_structure()
+        # Descent tables (see apply): leaves are their own children, so a sample that has
+        # reached its leaf stays there while the others go on descending.
+        leaf = self.feature < 0
+        nodes = np.arange(self.n_nodes, dtype=np.int64)
+        children = np.empty((self.n_nodes, 2), dtype=np.int64)  # [right, left] per node
+        children[:, 0] = np.where(leaf, nodes, self.children_right)
+        children[:, 1] = np.where(leaf, nodes, self.children_left)
+        set_(self, "_children", children.ravel())  # index 2 * node + goes_left
+        set_(self, "_split_feature", np.where(leaf, 0, self.feature))
+        set_(self, "_is_leaf", leaf)
 
     def _validate_structure(self) -> None:
         offsets = self.tree_offsets
@@ -186,7 +199,9 @@ class FlatForest:
     def apply(self, X) -> np.ndarray:
         """Global index of the leaf that each sample reaches in each tree.
 
-        All trees and samples descend together, one level per step.
+        All trees and samples descend together, :data:`LEVELS_PER_PASS` levels per pass over
+        the descents that have not reached a leaf yet (a leaf is its own child, so the
+        extra levels of a pass keep it where it is).
 
         Parameters
         ----------
@@ -199,16 +214,19 @@ class FlatForest:
 
         """
         X = self._check_inputs(X)
-        n = X.shape[0]
+        n, n_features = X.shape
+        x = X.ravel()
+        children, feature, threshold = self._children, self._split_feature, self.threshold
         node = np.tile(self.tree_offsets[:-1], n)  # (n * n_trees,) sample-major
-        row = np.repeat(np.arange(n), self.n_trees)
-        active = np.flatnonzero(self.feature[node] >= 0)
+        row_start = np.repeat(np.arange(0, n * n_features, n_features), self.n_trees)
+        active = np.flatnonzero(~self._is_leaf[node])
         while active.size:
-            nd = node[active]
-            go_left = X[row[active], self.feature[nd]] <= self.threshold[nd]
-            nd = np.where(go_left, self.children_left[nd], self.children_right[nd])
+            nd, start = node[active], row_start[active]
+            for _ in range(LEVELS_PER_PASS):
+                goes_left = x[start + feature[nd]] <= threshold[nd]
+                nd = children[2 * nd + goes_left]
             node[active] = nd
-            active = active[self.feature[nd] >= 0]
+            active = active[~self._is_leaf[nd]]
         return node.reshape(n, self.n_trees)
 
     def predict(self, X) -> np.ndarray:
@@ -225,10 +243,9 @@ class FlatForest:
 
         """
         values = self.value[self.apply(X)]
-        # Summed tree by tree, then divided, in scikit-learn's order: identical rounding.
-        out = np.zeros(values.shape[0], dtype=np.float64)
-        for j in range(self.n_trees):
-            out += values[:, j]
+        # Summed tree by tree (a running sum is strictly sequential), then divided: scikit-
+        # learn's order, so identical rounding.
+        out = np.cumsum(values, axis=1)[:, -1]
         out /= self.n_trees
         return out
 

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import scipy.sparse as sp
-import sklearn
-from sklearn.ensemble import ExtraTreesRegressor
-from sklearn.tree import ExtraTreeRegressor
 
 from gdpsr_agent.forest import FlatForest
 
-__all__ = ["FittedQIteration", "q_values_flat", "state_action_inputs"]
+if TYPE_CHECKING:
+    from sklearn.ensemble import ExtraTreesRegressor
+    from sklearn.tree import ExtraTreeRegressor
+
+__all__ = ["FittedQIteration", "import_trees", "q_values_flat", "state_action_inputs"]
 
 _MODES = ("frozen", "refit")
 
@@ -36,6 +39,17 @@ def state_action_inputs(states: np.ndarray, n_actions: int) -> np.ndarray:
     X[:, :, :k] = states[:, None, :]
     X[:, :, k] = np.arange(n_actions, dtype=np.float64)
     return X.reshape(n * n_actions, k + 1)
+
+
+def import_trees() -> None:
+    """Import scikit-learn's trees now (about a second; imported on first use otherwise).
+
+    Acting on a learned policy (:func:`q_values_flat`) needs numpy only, so this module does
+    not import scikit-learn until the first :meth:`FittedQIteration.fit`; the agent node calls
+    this from its learning thread while it waits for the environment and its first batch.
+    """
+    import sklearn.ensemble  # noqa: F401
+    import sklearn.tree  # noqa: F401
 
 
 def q_values_flat(forest: FlatForest, states, n_actions: int) -> np.ndarray:
@@ -318,6 +332,9 @@ class _ExtraTrees:
 
     def grow(self, y: np.ndarray) -> np.ndarray:
         """Fit new trees on targets ``y``; return their mean prediction on ``X_eval``."""
+        import sklearn
+        from sklearn.tree import ExtraTreeRegressor
+
         y = np.ascontiguousarray(np.reshape(y, (-1, 1)), dtype=np.float64)
         trees = []
         with sklearn.config_context(skip_parameter_validation=True):
@@ -340,6 +357,8 @@ class _ExtraTrees:
 
     def as_sklearn(self) -> ExtraTreesRegressor:
         """The current trees as a fitted ``ExtraTreesRegressor`` (predict, apply)."""
+        from sklearn.ensemble import ExtraTreesRegressor
+
         reg = ExtraTreesRegressor(
             n_estimators=len(self.estimators),
             min_samples_split=self.min_samples_split,

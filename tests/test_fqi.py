@@ -278,3 +278,20 @@ def test_validation(chain_data):
         fqi.q_values(X[:, :3])
     with pytest.raises(ValueError, match="finite"):
         fqi.q_values(bad)
+
+
+def test_acting_imports_no_scikit_learn():
+    """Nodes that only act (and the agent until its first fit) start without scikit-learn."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np\n"
+        "import gdpsr_agent.session, gdpsr_agent.agent_node, gdpsr_agent.runner_node\n"
+        "from gdpsr_agent.fqi import FittedQIteration, import_trees\n"
+        "assert 'sklearn' not in sys.modules, 'imported at start'\n"
+        "import_trees()\n"
+        "assert 'sklearn.tree' in sys.modules\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr

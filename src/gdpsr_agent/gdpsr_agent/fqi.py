@@ -323,6 +323,7 @@ class _ExtraTrees:
     ) -> None:
         state = np.random.RandomState(seed)  # scikit-learn's derivation of the tree seeds
         self.seeds = [int(state.randint(np.iinfo(np.int32).max)) for _ in range(n_estimators)]
+        self._random_state = state  # re-seeded before each tree's fit
         self.min_samples_split = min_samples_split
         self.n_features = X.shape[1]
         self.X = np.asarray(X, dtype=np.float32)
@@ -339,12 +340,17 @@ class _ExtraTrees:
         trees = []
         with sklearn.config_context(skip_parameter_validation=True):
             for seed in self.seeds:
+                # A tree draws its randomness from RandomState(seed) at fit; re-seeding one
+                # instance gives it exactly that state in 2 us instead of the ~125 us of a
+                # new RandomState (5 % of a GW-25 run). The int is put back as the parameter.
+                self._random_state.seed(seed)
                 tree = ExtraTreeRegressor(
                     min_samples_split=self.min_samples_split,
                     max_features=None,
-                    random_state=seed,
+                    random_state=self._random_state,
                 )
                 trees.append(tree.fit(self.X, y, check_input=False))
+                tree.random_state = seed
         self.estimators = trees
         # Forest prediction: the trees' predictions summed in order, then divided. The leaf
         # indices are kept: a frozen phase starting from these trees needs exactly them.

@@ -55,10 +55,12 @@ def say(text: str = "") -> None:
 # ------------------------------------------------------------------------------------ helpers
 def learn(world, mode: str, budget: int, seed: int, **learner):
     """One in-process run (the node's code): learner, points and wall seconds."""
+    from gdpsr_agent.fqi import import_trees
     from gdpsr_agent.learner import GoalDirectedLearner, run_learning
 
     pomdp = _world(world)
     lr = GoalDirectedLearner(pomdp.n_actions, pomdp.n_observations, mode=mode, **learner)
+    import_trees()  # once per process, not part of the run
     t0 = time.perf_counter()
     points = run_learning(pomdp, lr, budget, budget, seed=seed)
     return lr, points, time.perf_counter() - t0
@@ -265,8 +267,8 @@ def bench_ros(args) -> dict:
     ros = cli.ros_run(task, out_dir / "learn")
     startup = getattr(ros, "startup_seconds", 0.0)
     say(
-        f"[ros] through ROS: {ros.seconds:.1f} s ({startup:.1f} s of it node start-up until "
-        "the agent's first status), success "
+        f"[ros] through ROS: {ros.seconds:.1f} s ({startup:.1f} s of it from launch to the "
+        "agent's first action), success "
         f"{ros.points[-1][1] if ros.points else float('nan'):.2f}"
     )
     same = _replay_in_process(task, out_dir / "learn")
@@ -491,11 +493,13 @@ def _memory_child(n: int, seed: int, batched: bool, queue) -> None:
     import resource
     import tracemalloc
 
+    from gdpsr_agent.fqi import import_trees
     from gdpsr_agent.learner import GoalDirectedLearner, sample_trajectories
     from gdpsr_agent.policies import UniformRandomPolicy
 
     pomdp = _world("gw25")
     trajs = sample_trajectories(pomdp, UniformRandomPolicy(), None, None, n, seed)
+    import_trees()  # the imports are in the base, not in what learning allocates
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     tracemalloc.start()
     t0 = time.perf_counter()
@@ -811,7 +815,8 @@ def write_markdown(path: Path, res: dict, args) -> None:
             "so the same FQI work, each batch also sampled in-process for the cost of acting, "
             f"the same evaluations — {_fmt(r.get('same_data_seconds'), '.1f')} s. Ratio "
             f"**{r['ratio']:.2f}×**; without the {r.get('startup_seconds', 0):.1f} s from "
-            "launch to the agent's first status (process start, imports, discovery) "
+            "launch to the agent's first action (process starts, imports, env↔agent "
+            "discovery) "
             f"{r.get('ratio_after_startup', 0):.2f}×. An independent in-process run of the "
             f"same seed took {r['in_process_seconds']:.1f} s (success "
             f"{r['local_success']:.2f}; ratio {_fmt(r.get('ratio_independent'))}×): the nodes "

@@ -146,7 +146,9 @@ def ros_run(task: ex.RunTask, run_dir: Path, timeout: float = 3600.0) -> ex.RunR
     """
     from demo import Watcher, write_params
     from launcher import Launch
-    from watch import read_bag, success_curve
+    from watch import first_message_ns, read_bag, success_curve
+
+    from gdpsr_agent.recording import ACTION_TOPIC
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if (run_dir / "params.yaml").is_file():  # this run's folder from an earlier experiment:
@@ -167,8 +169,7 @@ def ros_run(task: ex.RunTask, run_dir: Path, timeout: float = 3600.0) -> ex.RunR
     write_params(params, ns, run_dir)
     launch = Launch(run_dir, params)
     watcher = Watcher()
-    t0 = time.perf_counter()
-    t_first = None
+    t0, launched_ns = time.perf_counter(), time.time_ns()
     try:
         launch.start("env")
         launch.start("agent")
@@ -177,8 +178,6 @@ def ros_run(task: ex.RunTask, run_dir: Path, timeout: float = 3600.0) -> ex.RunR
             if dead:
                 raise RuntimeError(launch.report_death(*dead[0]))
             s = watcher.latest()
-            if s is not None and t_first is None:
-                t_first = time.perf_counter()  # the agent is up and has met the env
             if s is not None and s.done:
                 break
             if time.perf_counter() - t0 > timeout:
@@ -197,7 +196,9 @@ def ros_run(task: ex.RunTask, run_dir: Path, timeout: float = 3600.0) -> ex.RunR
     result = ex.RunResult(
         task.world, task.method, task.epsilon, task.run, task.seed, points, elapsed, seconds
     )
-    result.startup_seconds = (t_first or t0) - t0  # node start-up and discovery
+    # Launch to the agent's first action: process starts, imports, env<->agent discovery.
+    first = first_message_ns(run_dir / "bag", ACTION_TOPIC)
+    result.startup_seconds = 0.0 if first is None else (first - launched_ns) / 1e9
     return result
 
 

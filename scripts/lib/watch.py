@@ -234,6 +234,15 @@ def read_bag(path: str | Path, namespace: str = "") -> list[tuple[str, Any]]:
     return events
 
 
+def first_message_ns(path: str | Path, topic: str) -> int | None:
+    """Recording time (ns since the epoch) of the first message on ``topic`` in a bag."""
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([Path(path)], default_typestore=_typestore()) as reader:
+        conns = [c for c in reader.connections if c.topic == topic]
+        return next((t for _c, t, _raw in reader.messages(connections=conns)), None)
+
+
 def replay(events: Sequence[tuple[str, Any]], upto: int) -> tuple[list[Any], Any | None]:
     """The statuses and the latest env status among the first ``upto`` events."""
     statuses = [m for kind, m in events[:upto] if kind == "learning"]

@@ -25,7 +25,6 @@ import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 
 from gdpsr_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from gdpsr_agent.fqi import import_trees
 from gdpsr_agent.learner import GoalDirectedLearner
 from gdpsr_agent.recording import (
     ACTION_TYPE,
@@ -522,14 +521,8 @@ class AgentNode(EpisodeNode):
     # ---- learning ------------------------------------------------------------------------------
     def _learn_loop(self) -> None:
         """The learning thread: run every due cycle until the node closes."""
-        # scikit-learn's import (~1 s) overlaps discovery and the first batch's episodes,
-        # instead of delaying the node's start or the first plan.
-        first = True
         while not self._stop_learning.is_set():
             try:
-                if first:
-                    import_trees()
-                    first = False
                 learned = self._learn_cycle()
             except Exception as exc:  # noqa: BLE001 - a fault halts learning, not the node
                 self.halted = f"learning failed: {type(exc).__name__}: {exc}"

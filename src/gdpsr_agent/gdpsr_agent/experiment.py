@@ -311,11 +311,13 @@ def load_problem(world: str):
 def execute_task(task: RunTask) -> RunResult:
     """Run one task in this process (what every worker executes)."""
     from gdpsr_agent.brand_svd import limit_blas_threads
+    from gdpsr_agent.fqi import import_trees
 
     fn = get_method(task.method)
     world = load_problem(task.world)
     options = {"epsilon": task.epsilon, **task.options}
     marks: list[float] = []
+    import_trees()  # once per process: the run's time is the run's
     t0 = time.perf_counter()
     options["_clock"] = (t0, marks)
     with limit_blas_threads(1):

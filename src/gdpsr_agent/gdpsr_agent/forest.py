@@ -245,9 +245,7 @@ class FlatForest:
         values = self.value[self.apply(X)]
         # Summed tree by tree (a running sum is strictly sequential), then divided: scikit-
         # learn's order, so identical rounding.
-        out = np.cumsum(values, axis=1)[:, -1]
-        out /= self.n_trees
-        return out
+        return np.cumsum(values, axis=1)[:, -1] / self.n_trees
 
     def with_values(self, value) -> FlatForest:
         """Return a copy with the same structure and new node values."""

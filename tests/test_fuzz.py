@@ -80,6 +80,29 @@ class Fuzzer:
             self.obs(a.episode_id, a.step, a.action, observation=3, reward=reward)
             self.act(a.episode_id, a.step, 99)
 
+    def sync(self, agent_box: list, env_box: list, timeout: float = 30.0) -> None:
+        """Send bad messages until each node has counted one, then count from their counts.
+
+        A writer that sees the node's reader matched can still lose its first messages while
+        the node's side of discovery catches up (that can take seconds); lost ones must not
+        be counted as sent.
+        """
+
+        def counted(box: list) -> int:
+            return sum(box[-1].rejected_counts) if box else 0
+
+        deadline = time.monotonic() + timeout
+        for box, send in ((env_box, lambda: self.act(NOBODY, 1, 0)),
+                          (agent_box, lambda: self.obs(NOBODY, 1, 0))):  # fmt: skip
+            while counted(box) == 0:
+                assert time.monotonic() < deadline, "no rejection counted: nodes not reached"
+                with self.lock:
+                    send()
+                time.sleep(0.25)
+        time.sleep(1.0)  # the last probes counted, and their statuses published
+        with self.lock:
+            self.to_env, self.to_agent = counted(env_box), counted(agent_box)
+
     def obs(self, episode, step, action, observation=0, reward=0.0) -> None:
         self.obs_pub.publish(
             self.Observation(
@@ -119,6 +142,7 @@ def test_both_nodes_survive_fuzz_and_a_flood_and_count_every_rejection(nodes, ro
         env_box = client.collect(EnvStatus, itf.ENV_STATUS_TOPIC, itf.LATCHED_QOS)
         latest(agent_box, lambda s: s.n_trajectories >= 5, 60, f"acting\n{nodes.log_of(agent)}")
         fz = Fuzzer(client)
+        fz.sync(agent_box, env_box)
 
         # Targeted: out-of-turn ids, the very step awaited with bad contents, bad action indices.
         with fz.lock:

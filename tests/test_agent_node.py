@@ -13,13 +13,15 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 def start_pair(nodes, *agent_args, env_args=(), before_env=None):
     """Start an env and an agent node; ``before_env``: start the agent first and call it
     before the env starts (nothing is acted until then)."""
-    env = None
-    if before_env is None:
-        env = nodes.start("gdpsr_env", "env_node", "--ros-args", "-p", "seed:=5", *env_args)
+
+    def start_env():
+        return nodes.start("gdpsr_env", "env_node", "--ros-args", "-p", "seed:=5", *env_args)
+
+    env = start_env() if before_env is None else None
     agent = nodes.start("gdpsr_agent", "agent_node", "--ros-args", *FAST, *agent_args)
     if env is None:
         before_env()
-        env = nodes.start("gdpsr_env", "env_node", "--ros-args", "-p", "seed:=5", *env_args)
+        env = start_env()
     return env, agent
 
 
@@ -40,15 +42,16 @@ def test_learning_cycles_latched_snapshot_and_runner(nodes, ros_context):
     try:
         box = statuses(client)
         steps = client.collect(FilterState, itf.FILTER_STATE_TOPIC, itf.TELEMETRY_QOS)
-
-        def matched() -> None:
-            wait_for_publisher(client, itf.FILTER_STATE_TOPIC)
-
         # sync_learning: trajectories 21-40 are acted with a learned policy (greedy steps
         # below); acting while learning, a fast machine can reach the budget before the first
         # policy.
         env, agent = start_pair(
-            nodes, "-p", "max_trajectories:=40", "-p", "sync_learning:=true", before_env=matched
+            nodes,
+            "-p",
+            "max_trajectories:=40",
+            "-p",
+            "sync_learning:=true",
+            before_env=lambda: wait_for_publisher(client, itf.FILTER_STATE_TOPIC),
         )
         done = latest(box, lambda s: s.done, 120, f"the budget\n{nodes.log_of(agent)}")
         assert done.n_trajectories == 40 and done.iteration >= 2

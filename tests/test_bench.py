@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 from rosutil import ROOT
 
 
@@ -24,7 +25,11 @@ def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
     res = json.loads((tmp_path / "runs" / "bench.json").read_text())
     assert {"split", "brand", "memory", "memory_oneshot"} <= set(res)
-    assert res["brand"]["trajectories"] == 150
+    brand = res["brand"]
+    assert brand["trajectories"] == 150
+    # Wedin's theorem: the sine of the measured angle never exceeds the bound reported with it.
+    assert 0.0 < brand["gap"] and np.sin(brand["angle"]) <= brand["wedin_bound"]
+    assert brand["singular_values"][0] == 1.0
     text = out.read_text()
-    assert "Brand update" in text
+    assert "Brand update" in text and "Wedin's theorem" in text
     assert [row["trajectories"] for row in res["memory_oneshot"]["rows"]] == [110]

@@ -198,6 +198,14 @@ def bench_brand(args) -> dict:
 
     angle = angle_of(tpsr)
     sv_err = float(np.max(np.abs(tpsr.svd_.S[:k] - exact_s[:k]) / exact_s[0]))
+    # Why the angle cannot be tiny: Wedin's theorem bounds the sine of the angle between the
+    # rank-k subspaces of P_TH and of the factors by the factors' residuals on their own
+    # rank-k subspaces over the gap between their k-th and P_TH's (k+1)-th singular value.
+    U_k, S_k, V_k = tpsr.svd_.U[:, :k], tpsr.svd_.S[:k], tpsr.svd_.V[:, :k]
+    residual = max(
+        np.linalg.norm(P @ V_k - U_k * S_k, 2), np.linalg.norm(P.T @ U_k - V_k * S_k, 2)
+    )
+    gap = float(S_k[-1] - exact_s[k])
     brand = float(np.median(per_batch["brand"]))
     svds = float(np.median(per_batch["svds"]))
     dense = float(np.median(per_batch["dense"])) if per_batch["dense"] else None
@@ -223,6 +231,10 @@ def bench_brand(args) -> dict:
         "angle": angle,
         "reference": "dense" if dense else "svds",
         "singular_value_rel_error": sv_err,
+        "singular_values": [float(v / exact_s[0]) for v in exact_s[: k + 2]],
+        "gap": gap / float(exact_s[0]),
+        "residual": float(residual / exact_s[0]),
+        "wedin_bound": float(residual / gap) if gap > 0 else float("inf"),
         "stats_seconds_total": totals["stats"],
         "brand_seconds_total": totals["brand"],
         "last_batches": last,
@@ -238,6 +250,12 @@ def bench_brand(args) -> dict:
         f"[brand] recompute / Brand = {out['ratio']:.1f}x; largest principal angle between "
         f"the rank-{k} left subspaces (vs the {out['reference']} SVD) {angle:.2e} rad; "
         f"singular values rel. error {sv_err:.1e}"
+    )
+    say(
+        f"[brand] sigma_{k}/sigma_1 = {out['singular_values'][k - 1]:.3f}, sigma_{k + 1}/sigma_1 "
+        f"= {out['singular_values'][k]:.3f} (gap {out['gap']:.3f}); the factors' residual on "
+        f"their rank-{k} subspaces {out['residual']:.1e} sigma_1; Wedin's bound on the angle "
+        f"{out['wedin_bound']:.1e} rad"
     )
     for e in extra:
         say(
@@ -650,6 +668,27 @@ def _load_text(load: dict | None) -> str:
     )
 
 
+def _brand_angle_text(b: dict) -> str:
+    """The paragraph on why the online factors' angle is what it is."""
+    text = (
+        "The angle is the truncation error of a rank-limited incremental SVD (each update "
+        "drops the part of the residual beyond the working rank; it is not a numerical fault)"
+    )
+    if "gap" not in b:  # a bench.json from before these figures were kept
+        return text + ": it shrinks as more triplets are kept, at a cost:"
+    sv = b["singular_values"]
+    return text + (
+        ", and this matrix magnifies it: the rank-3 subspace is poorly separated from the "
+        f"next direction (σ3/σ1 = {sv[2]:.3f}, σ4/σ1 = {sv[3]:.3f}, a gap of {b['gap']:.3f} "
+        "σ1). By Wedin's theorem the sine of the angle is at most the factors' residual on "
+        f"their own rank-3 subspaces ({b['residual']:.1e} σ1 here) over that gap, "
+        f"{b['wedin_bound']:.1e} rad (the measured angle is well inside it); for the bound to "
+        f"promise 1e-6 rad that residual would have to be below about {1e-6 * b['gap']:.0e} "
+        "σ1. The angle shrinks as more triplets are kept, at a cost, and long before it nears "
+        "1e-6 the update is no longer faster than recomputing:"
+    )
+
+
 def write_markdown(path: Path, res: dict, args) -> None:
     """BENCHMARKS.md from the measured numbers."""
     L = [
@@ -788,9 +827,7 @@ def write_markdown(path: Path, res: dict, args) -> None:
             f"over the run: statistics {b['stats_seconds_total']:.2f} s, Brand "
             f"{b['brand_seconds_total']:.2f} s.",
             "",
-            "The angle is the truncation error of a rank-limited incremental SVD (each update "
-            "drops the part of the residual beyond the working rank; it is not a numerical "
-            "fault): it shrinks as more triplets are kept, at a cost:",
+            _brand_angle_text(b),
             "",
             "| extra triplets kept (working rank = 3 + extra) | Brand ms per batch | "
             "angle (rad) |",

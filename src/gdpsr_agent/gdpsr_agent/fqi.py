@@ -315,8 +315,10 @@ class _ExtraTrees:
     ``RandomState(seed)`` and fits ``ExtraTreeRegressor(min_samples_split=..., max_features=None,
     random_state=that_seed)`` on ``float32(X)`` and ``y`` as a float64 column. This class does
     exactly that, with the seeds drawn once and the inputs converted once, instead of cloning
-    and re-validating 25 estimators per growth (a third of the growth time on GW-25 plans);
-    the trees and their predictions are bit-for-bit those of the forest (tested).
+    and re-validating 25 estimators per growth (a third of the growth time on GW-25 plans),
+    and builds each tree with scikit-learn's own tree builder, as its ``fit`` does; the trees
+    and their predictions are bit-for-bit those of the forest (tested). The builder's
+    signature is scikit-learn's private API: ``requirements.txt`` pins the version.
     """
 
     def __init__(
@@ -334,24 +336,37 @@ class _ExtraTrees:
 
     def grow(self, y: np.ndarray) -> np.ndarray:
         """Fit new trees on targets ``y``; return their mean prediction on ``X_eval``."""
-        import sklearn
         from sklearn.tree import ExtraTreeRegressor
+        from sklearn.tree._criterion import MSE
+        from sklearn.tree._splitter import RandomSplitter
+        from sklearn.tree._tree import DepthFirstTreeBuilder, Tree
 
         y = np.ascontiguousarray(np.reshape(y, (-1, 1)), dtype=np.float64)
+        n, n_features = self.X.shape
         trees = []
-        with sklearn.config_context(skip_parameter_validation=True):
-            for seed in self.seeds:
-                # A tree draws its randomness from RandomState(seed) at fit; re-seeding one
-                # instance gives it exactly that state in 2 us instead of the ~125 us of a
-                # new RandomState (5 % of a GW-25 run). The int is put back as the parameter.
-                self._random_state.seed(seed)
-                tree = ExtraTreeRegressor(
-                    min_samples_split=self.min_samples_split,
-                    max_features=None,
-                    random_state=self._random_state,
-                )
-                trees.append(tree.fit(self.X, y, check_input=False))
-                tree.random_state = seed
+        for seed in self.seeds:
+            # What ExtraTreeRegressor(min_samples_split, max_features=None,
+            # random_state=seed).fit(X, y) builds (scikit-learn 1.9's BaseDecisionTree._fit
+            # for these settings: squared error, random splits over all features, one sample
+            # per leaf at least, no depth limit, no pruning), without the estimator's
+            # per-fit checks and set-up (about 5 % of a GW-25 run). The tree draws its
+            # randomness from RandomState(seed); re-seeding one instance gives exactly that
+            # state in 2 us instead of the ~125 us of a new one. Tested bit for bit against
+            # ExtraTreesRegressor.fit.
+            self._random_state.seed(seed)
+            splitter = RandomSplitter(MSE(1, n), n_features, 1, 0.0, self._random_state, None)
+            tree_ = Tree(n_features, np.ones(1, dtype=np.intp), 1)
+            builder = DepthFirstTreeBuilder(
+                splitter, self.min_samples_split, 1, 0.0, np.iinfo(np.int32).max, 0.0
+            )
+            builder.build(tree_, self.X, y, None, None)
+            tree = ExtraTreeRegressor(
+                min_samples_split=self.min_samples_split, max_features=None, random_state=seed
+            )
+            tree.n_features_in_ = tree.max_features_ = n_features
+            tree.n_outputs_ = 1
+            tree.tree_ = tree_
+            trees.append(tree)
         self.estimators = trees
         # Forest prediction: the trees' predictions summed in order, then divided. The leaf
         # indices are kept: a frozen phase starting from these trees needs exactly them.
@@ -410,13 +425,13 @@ class _FrozenForest:
             (np.ones(leaf_train.size), leaf_train.ravel(), np.arange(0, leaf_train.size + 1, M)),
             shape=(leaf_train.shape[0], n_nodes),
         ).T.tocsr()
-        self.counts = np.bincount(leaf_train.ravel(), minlength=n_nodes)
+        self.counts = np.bincount(leaf_train.ravel(), minlength=n_nodes).astype(np.float64)
         self.has_samples = self.counts > 0
 
     def refresh(self, y: np.ndarray) -> np.ndarray:
         """Set every leaf to the mean target of its training samples; return Q on X_eval."""
         sums = self.leaf_samples @ y
-        self.value[self.has_samples] = sums[self.has_samples] / self.counts[self.has_samples]
+        np.divide(sums, self.counts, out=self.value, where=self.has_samples)
         out = self.eval_leaves @ self.value  # the forest's mean: values summed in tree order
         out /= self.n_trees
         return out

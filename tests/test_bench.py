@@ -15,7 +15,8 @@ def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
     r = subprocess.run(
         [
             sys.executable, str(ROOT / "scripts" / "lib" / "bench.py"),
-            "--only", "split", "brand", "memory", "memory_oneshot",
+            "--only", "split", "fqi", "brand", "memory", "memory_oneshot",
+            "--fqi-trajectories", "110", "--fqi-repeats", "2", "--fqi-episodes", "20",
             "--split-budget", "120", "--brand-trajectories", "150", "--brand-extra", "10",
             "--memory-sizes", "110", "--memory-oneshot-sizes", "110",
             "--out", str(out), "--out-dir", str(tmp_path / "runs"),
@@ -24,7 +25,11 @@ def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
     )  # fmt: skip
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
     res = json.loads((tmp_path / "runs" / "bench.json").read_text())
-    assert {"split", "brand", "memory", "memory_oneshot"} <= set(res)
+    assert {"split", "fqi", "brand", "memory", "memory_oneshot"} <= set(res)
+    fqi = res["fqi"]
+    assert fqi["ratio"] == fqi["refit"]["seconds"] / fqi["frozen"]["seconds"]
+    assert all(0.0 <= fqi[k]["success"] <= 1.0 for k in ("frozen", "refit", "frozen_grow5"))
+    assert 0.0 < res["load"]["probe_start"] and 0.0 < res["load"]["probe_end"]
     brand = res["brand"]
     assert brand["trajectories"] == 150
     # Wedin's theorem: the sine of the measured angle never exceeds the bound reported with it.

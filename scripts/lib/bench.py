@@ -89,9 +89,11 @@ def bench_fqi(args) -> dict:
     # The default frozen FQI (10 growing iterations), refitting, and frozen with 5 growing
     # iterations (the speed lever left: it bounds the ratio at about iterations / 5).
     variants = {"frozen": ("frozen", 10), "refit": ("refit", 10), "frozen_grow5": ("frozen", 5)}
-    for key, (mode, grow) in variants.items():
-        times, succ, iters = [], [], []
-        for rep in range(args.fqi_repeats):
+    # Repeat r of every variant runs back to back (the variants interleaved), so a change of
+    # this machine's speed during the section falls on all of them rather than on one.
+    runs = {key: {"times": [], "succ": [], "iters": []} for key in variants}
+    for rep in range(args.fqi_repeats):
+        for key, (mode, grow) in variants.items():
             fqi = FittedQIteration(
                 pomdp.n_actions,
                 n_iterations=100,
@@ -101,15 +103,16 @@ def bench_fqi(args) -> dict:
             )
             t0 = time.perf_counter()
             fqi.fit(*data)
-            times.append(time.perf_counter() - t0)
-            iters.append(fqi.n_iter_)
-            succ.append(
+            runs[key]["times"].append(time.perf_counter() - t0)
+            runs[key]["iters"].append(fqi.n_iter_)
+            runs[key]["succ"].append(
                 evaluate(pomdp, lr.model_, fqi.export(), args.fqi_episodes, seed=10_000 + rep)
             )
+    for key, run in runs.items():
         out[key] = {
-            "seconds": float(np.median(times)),
-            "iterations": int(np.median(iters)),
-            "success": float(np.mean(succ)),
+            "seconds": float(np.median(run["times"])),
+            "iterations": int(np.median(run["iters"])),
+            "success": float(np.mean(run["succ"])),
         }
         say(
             f"[fqi] {key:12s}: {out[key]['seconds']:.2f} s per plan "
@@ -658,14 +661,45 @@ def _fmt(v, spec=".2f"):
     return "n/a" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, spec)
 
 
+def machine_probe(repeats: int = 3) -> float:
+    """Seconds of a fixed reference workload: scikit-learn's Extra-Trees on fixed data.
+
+    The kind of work that dominates a learning run (25 trees, n_min 15, all features, on 6600
+    rows of [state, action]), independent of this project's code, so that runs of the script
+    at different times or on different code can be put side by side: this machine's speed
+    varies by a third from one hour to the next. The fastest of ``repeats`` fits.
+    """
+    from sklearn.ensemble import ExtraTreesRegressor
+
+    rng = np.random.default_rng(0)
+    X = np.column_stack([rng.random((6600, 3)), rng.integers(0, 4, 6600)])
+    y = np.sin(4 * X[:, 0]) + X[:, 3] * X[:, 1] + 0.1 * rng.standard_normal(6600)
+    best = float("inf")
+    for _ in range(repeats):
+        forest = ExtraTreesRegressor(
+            n_estimators=25, min_samples_split=15, max_features=None, random_state=0
+        )
+        t0 = time.perf_counter()
+        forest.fit(X, y)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def _load_text(load: dict | None) -> str:
-    """The 1-minute load averages around the run (other work on the machine skews the times)."""
+    """The load averages and the machine's speed around the run (both skew the times)."""
     if not load:
         return ""
-    return (
+    text = (
         f"; 1-minute load average {load['start']:.2f} when the script started, "
         f"{load['end']:.2f} when it ended"
     )
+    if "probe_start" in load:
+        text += (
+            f"; a fixed reference workload (`machine_probe`: 25 scikit-learn Extra-Trees on fixed "
+            f"data) took {load['probe_start']:.3f} s at the start and {load['probe_end']:.3f} s "
+            "at the end — compare it before comparing times of two runs"
+        )
+    return text
 
 
 def _brand_angle_text(b: dict) -> str:
@@ -1093,14 +1127,14 @@ def main(argv=None) -> int:
         previous = json.loads(json_path.read_text())
     res = dict(previous)
     t0 = time.perf_counter()
-    load = {"start": os.getloadavg()[0]}
+    load = {"start": os.getloadavg()[0], "probe_start": machine_probe()}
     for name in wanted:
         t = time.perf_counter()
         res[name] = SECTIONS[name](args)
         say(f"   ({name}: {time.perf_counter() - t:.0f} s)\n")
     if args.profile:
         res["profile"] = bench_profile(args)
-    res["load"] = {**load, "end": os.getloadavg()[0]}
+    res["load"] = {**load, "end": os.getloadavg()[0], "probe_end": machine_probe()}
     args.out_dir.mkdir(parents=True, exist_ok=True)
     json_path.write_text(json.dumps(res, indent=2, default=float) + "\n")
     write_markdown(args.out, res, args)

@@ -123,3 +123,38 @@ def test_interfaces_cross_processes_over_dds(ros_context):
         client.close()
         peer.send_signal(signal.SIGINT)
         assert peer.wait(15) == 0
+
+
+def test_nodes_add_no_qos_event_handlers_to_the_wait_set():
+    # Every handler is a waitable that each executor wake-up visits (two per publisher and
+    # subscription with rclpy's defaults, about a fifth of an env<->agent step): the nodes
+    # create theirs without (interface.PUBLISHER_EVENTS / SUBSCRIPTION_EVENTS), markers and
+    # visuals included, so they have only the ones rclpy's Node itself makes.
+    import rclpy
+    from rclpy.event_handler import EventHandler
+
+    from gdpsr_agent.agent_node import AgentNode
+    from gdpsr_agent.runner_node import PolicyRunnerNode
+    from gdpsr_env.env_node import EnvNode
+
+    def handlers(node) -> int:
+        return sum(isinstance(w, EventHandler) for w in node.waitables)
+
+    args = ["--ros-args", "-p", "visualize:=true", "-p", "publish_markers:=true"]
+    rclpy.init(args=args)  # the nodes take the default context
+    try:
+        bare = rclpy.create_node("bare")
+        assert len(list(bare.publishers)) > 0 and handlers(bare) > 0  # parameter events
+        for cls in (EnvNode, AgentNode, PolicyRunnerNode):
+            node = cls()
+            try:
+                assert len(list(node.publishers)) > len(list(bare.publishers))
+                assert handlers(node) == handlers(bare), cls.__name__
+            finally:
+                close = getattr(node, "close", None)
+                if close is not None:
+                    close()
+                node.destroy_node()
+        bare.destroy_node()
+    finally:
+        rclpy.try_shutdown()

@@ -401,6 +401,14 @@ def _dds_steps(args, run_dir: Path, record: bool) -> dict:
     )
     try:
         launch.start("env")
+        # The agent starts once this watcher hears the env (its latched status): otherwise a
+        # slow discovery between the two (here 0.1 s or 2.5 s, about half and half) can let
+        # the agent finish the window before the watcher hears a status.
+        t0 = time.perf_counter()
+        while not seen and time.perf_counter() - t0 < 60:
+            if launch.dead():
+                raise RuntimeError(launch.report_death(*launch.dead()[0]))
+            time.sleep(0.05)
         launch.start("agent")
         t0 = time.perf_counter()
         while time.perf_counter() - t0 < 600:

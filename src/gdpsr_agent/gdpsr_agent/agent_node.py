@@ -241,9 +241,14 @@ class AgentNode(EpisodeNode):
         self._record_errors = 0
         self._before_recording: dict[str, tuple[str, Any]] = {}
         self._recording: list[tuple[str, Any, int]] | None = None  # the training episode's
-        self._policy_pub = self.create_publisher(PolicySnapshot, itf.POLICY_TOPIC, itf.LATCHED_QOS)
+        self._policy_pub = self.create_publisher(
+            PolicySnapshot, itf.POLICY_TOPIC, itf.LATCHED_QOS, event_callbacks=itf.PUBLISHER_EVENTS
+        )
         self._status_pub = self.create_publisher(
-            LearningStatus, itf.LEARNING_STATUS_TOPIC, itf.LATCHED_QOS
+            LearningStatus,
+            itf.LEARNING_STATUS_TOPIC,
+            itf.LATCHED_QOS,
+            event_callbacks=itf.PUBLISHER_EVENTS,
         )
         self.create_service(
             SaveModel, itf.SAVE_SERVICE, self._on_save, callback_group=self._service_group
@@ -279,6 +284,7 @@ class AgentNode(EpisodeNode):
                 ),
                 itf.LATCHED_QOS,
                 callback_group=self._service_group,
+                event_callbacks=itf.SUBSCRIPTION_EVENTS,
             )
 
     # ---- resume and recording ---------------------------------------------------------------

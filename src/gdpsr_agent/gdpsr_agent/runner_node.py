@@ -60,13 +60,16 @@ class PolicyRunnerNode(EpisodeNode):
         self._returns: list[float] = []
         self._successes = 0
         self._done_logged = False
-        self._result_pub = self.create_publisher(EvaluationResult, RESULT_TOPIC, itf.LATCHED_QOS)
+        self._result_pub = self.create_publisher(
+            EvaluationResult, RESULT_TOPIC, itf.LATCHED_QOS, event_callbacks=itf.PUBLISHER_EVENTS
+        )
         self.create_subscription(
             PolicySnapshot,
             itf.POLICY_TOPIC,
             self._on_snapshot,
             itf.LATCHED_QOS,
             callback_group=self._control_group,
+            event_callbacks=itf.SUBSCRIPTION_EVENTS,
         )
         self.get_logger().info(f"runner ready: waiting for a policy on {itf.POLICY_TOPIC}")
 

@@ -117,9 +117,19 @@ class EnvNode(Node):
         self._status_dirty = True
         self._last_status = 0.0
 
-        self._obs_pub = self.create_publisher(Observation, itf.OBSERVATION_TOPIC, itf.STEP_QOS)
-        self._status_pub = self.create_publisher(EnvStatus, itf.ENV_STATUS_TOPIC, itf.LATCHED_QOS)
-        self.create_subscription(Action, itf.ACTION_TOPIC, self._on_action, itf.STEP_QOS)
+        self._obs_pub = self.create_publisher(
+            Observation, itf.OBSERVATION_TOPIC, itf.STEP_QOS, event_callbacks=itf.PUBLISHER_EVENTS
+        )
+        self._status_pub = self.create_publisher(
+            EnvStatus, itf.ENV_STATUS_TOPIC, itf.LATCHED_QOS, event_callbacks=itf.PUBLISHER_EVENTS
+        )
+        self.create_subscription(
+            Action,
+            itf.ACTION_TOPIC,
+            self._on_action,
+            itf.STEP_QOS,
+            event_callbacks=itf.SUBSCRIPTION_EVENTS,
+        )
         self.create_service(DescribeEnv, itf.DESCRIBE_SERVICE, self._on_describe)
         self.create_service(Reset, itf.RESET_SERVICE, self._on_reset)
         self.create_timer(STATUS_MIN_INTERVAL, self._on_status_timer)
@@ -235,9 +245,24 @@ class EnvNode(Node):
             self.get_logger().warning("visualize: the world is not a gridworld; nothing to show")
             return
         self._visual_pubs = (
-            self.create_publisher(OccupancyGrid, visuals.MAP_TOPIC, visuals.VISUAL_LATCHED_QOS),
-            self.create_publisher(MarkerArray, visuals.MARKERS_TOPIC, visuals.VISUAL_LATCHED_QOS),
-            self.create_publisher(PoseStamped, visuals.POSE_TOPIC, visuals.POSE_QOS),
+            self.create_publisher(
+                OccupancyGrid,
+                visuals.MAP_TOPIC,
+                visuals.VISUAL_LATCHED_QOS,
+                event_callbacks=itf.PUBLISHER_EVENTS,
+            ),
+            self.create_publisher(
+                MarkerArray,
+                visuals.MARKERS_TOPIC,
+                visuals.VISUAL_LATCHED_QOS,
+                event_callbacks=itf.PUBLISHER_EVENTS,
+            ),
+            self.create_publisher(
+                PoseStamped,
+                visuals.POSE_TOPIC,
+                visuals.POSE_QOS,
+                event_callbacks=itf.PUBLISHER_EVENTS,
+            ),
         )
         self._publish_visuals(None, None, None, True)
 

@@ -52,9 +52,14 @@ class EpisodeNode(Node):
         self._called_at = 0.0
         self._last_wait_log = 0.0
 
-        self._action_pub = self.create_publisher(Action, itf.ACTION_TOPIC, itf.STEP_QOS)
+        self._action_pub = self.create_publisher(
+            Action, itf.ACTION_TOPIC, itf.STEP_QOS, event_callbacks=itf.PUBLISHER_EVENTS
+        )
         self._state_pub = self.create_publisher(
-            FilterState, itf.FILTER_STATE_TOPIC, itf.TELEMETRY_QOS
+            FilterState,
+            itf.FILTER_STATE_TOPIC,
+            itf.TELEMETRY_QOS,
+            event_callbacks=itf.PUBLISHER_EVENTS,
         )
         self.create_subscription(
             Observation,
@@ -62,6 +67,7 @@ class EpisodeNode(Node):
             self._on_observation,
             itf.STEP_QOS,
             callback_group=self._control_group,
+            event_callbacks=itf.SUBSCRIPTION_EVENTS,
         )
         self._describe = self.create_client(
             DescribeEnv, itf.DESCRIBE_SERVICE, callback_group=self._control_group

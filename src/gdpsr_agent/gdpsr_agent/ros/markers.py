@@ -290,13 +290,16 @@ class EpisodeMarkers:
         if not self.enabled:
             return
         group = MutuallyExclusiveCallbackGroup()
-        self._pub = node.create_publisher(MarkerArray, MARKERS_TOPIC, MARKERS_QOS)
+        self._pub = node.create_publisher(
+            MarkerArray, MARKERS_TOPIC, MARKERS_QOS, event_callbacks=itf.PUBLISHER_EVENTS
+        )
         node.create_subscription(
             FilterState,
             itf.FILTER_STATE_TOPIC,
             self._on_state,
             itf.TELEMETRY_QOS,
             callback_group=group,
+            event_callbacks=itf.SUBSCRIPTION_EVENTS,
         )
         node.create_subscription(
             Observation,
@@ -304,6 +307,7 @@ class EpisodeMarkers:
             self._on_observation,
             itf.STEP_QOS,
             callback_group=group,
+            event_callbacks=itf.SUBSCRIPTION_EVENTS,
         )
         node.create_subscription(
             PolicySnapshot,
@@ -311,6 +315,7 @@ class EpisodeMarkers:
             self._on_policy,
             itf.LATCHED_QOS,
             callback_group=group,
+            event_callbacks=itf.SUBSCRIPTION_EVENTS,
         )
         node.create_subscription(
             PoseStamped,
@@ -318,6 +323,7 @@ class EpisodeMarkers:
             self._on_pose,
             visuals.POSE_QOS,
             callback_group=group,
+            event_callbacks=itf.SUBSCRIPTION_EVENTS,
         )
         node.create_subscription(
             MarkerArray,
@@ -325,6 +331,7 @@ class EpisodeMarkers:
             self._on_env_markers,
             visuals.VISUAL_LATCHED_QOS,
             callback_group=group,
+            event_callbacks=itf.SUBSCRIPTION_EVENTS,
         )
         node.create_subscription(
             OccupancyGrid,
@@ -332,6 +339,7 @@ class EpisodeMarkers:
             lambda msg: self._tap(visuals.MAP_TOPIC, "nav_msgs/msg/OccupancyGrid", msg),
             visuals.VISUAL_LATCHED_QOS,
             callback_group=group,
+            event_callbacks=itf.SUBSCRIPTION_EVENTS,
         )
         node.create_timer(PUBLISH_PERIOD, self._on_timer, callback_group=group)
 

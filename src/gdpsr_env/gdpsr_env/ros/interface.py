@@ -5,6 +5,7 @@ Names are relative, so a namespace (``--ros-args -r __ns:=/robot1``) moves every
 
 from __future__ import annotations
 
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -42,3 +43,11 @@ LATCHED_QOS = QoSProfile(
 
 #: Per-step telemetry: like sensor data, the newest matters and losses are fine.
 TELEMETRY_QOS = qos_profile_sensor_data
+
+#: Event callbacks of every publisher and subscription of the nodes: rclpy's default
+#: incompatible-QoS and incompatible-type handlers are not registered. Each adds a waitable
+#: that every executor wake-up visits (about 11 µs each here; the agent had 14 and the env 8,
+#: which made the env<->agent step 15-20 % slower). A peer whose QoS or type does not match
+#: still gets rclpy's (or rclcpp's) warning on its own side, and `scripts/topic` keeps them.
+PUBLISHER_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
+SUBSCRIPTION_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)

@@ -97,6 +97,25 @@ def bag_observations(contents):
     return [list(map(int, t.observations)) for t in contents.trajectories]
 
 
+def replayed_observations(seed, resets, trajectories):
+    """The observations a fresh GW-25 env with ``seed`` gives for the trajectories' actions.
+
+    As the env node runs its simulator: one reset at start-up, ``resets`` more (its Reset
+    calls), then each trajectory's actions, with a reset where an episode ends.
+    """
+    from gdpsr_env.pomdp import Simulator
+    from gdpsr_env.worlds import load_world
+
+    sim = Simulator(load_world("gw25", max_steps=11), seed=seed)
+    for _ in range(1 + resets):
+        sim.reset()
+    out = []
+    for tr in trajectories:
+        out.append([int(sim.step(int(a))[0]) for a in tr.actions])
+        sim.reset()
+    return out
+
+
 def test_env_killed_mid_episode_partial_dropped_resumes_counts_match(nodes, ros_context, tmp_path):
     from gdpsr_agent.recording import read_bag
     from gdpsr_env.ros import interface as itf
@@ -147,13 +166,20 @@ def test_env_killed_mid_episode_partial_dropped_resumes_counts_match(nodes, ros_
             f"the restarted env's count to complete the budget ({first_count} before)",
         )
         assert second.episodes_completed + first_count == 80, "completed episodes = trajectories"
-        after = completed_episodes(list(seen)[len(before) :])
         assert nodes.stop(agent) == 0
         contents = read_bag(run / "bag")
         recorded = bag_observations(contents)
         assert len(recorded) == 80
         assert in_order(first, recorded[:first_count]) and len(first) > 0
-        assert in_order(after, recorded[first_count:]) and len(after) > 0
+        # After the restart, every recorded observation is the second env's: its simulator
+        # (seed 6), replayed on the recorded actions, gives exactly them. (The test's own
+        # subscriber cannot check these: the agent may discover the new env, and finish the
+        # budget, before the test's subscriber has matched its publisher.)
+        resets = nodes.log_of(env2).count("abandoned")  # Reset calls, before any trajectory
+        assert (
+            replayed_observations(6, resets, contents.trajectories[first_count:])
+            == recorded[first_count:]
+        )
         assert rosbags_observations(run / "bag") == recorded
         assert contents.unfinished == [] and contents.info["world"] == "gw25"
         assert "episode dropped" in nodes.log_of(agent)

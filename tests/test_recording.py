@@ -149,6 +149,96 @@ def test_lagging_metadata_costs_no_trajectory(tmp_path, monkeypatch, interval):
     assert len(read_bag(tmp_path / "bag").trajectories) == 7
 
 
+class GatedFsync:
+    """``os.fsync`` stand-in: calls from other threads than the test's wait for ``open``."""
+
+    def __init__(self, real):
+        import threading
+
+        self.real, self.gate, self.main = real, threading.Event(), threading.get_ident()
+        self.background = 0  # fsyncs done off the writer's thread
+        self.on_main = 0  # and on it
+        self.fail = False
+
+    def __call__(self, fd):
+        import threading
+
+        if threading.get_ident() == self.main:
+            self.on_main += 1
+        else:
+            assert self.gate.wait(30), "the gate was never opened"
+            if self.fail:
+                raise OSError(5, "Input/output error (injected)")
+            self.background += 1
+        self.real(fd)
+
+
+def test_fsync_runs_behind_the_writer_and_metadata_counts_only_synced(tmp_path, monkeypatch):
+    """write_trajectory returns before its fsync; metadata.yaml waits for the syncs."""
+    import threading
+
+    import yaml
+
+    import gdpsr_agent.recording as recording
+
+    monkeypatch.setattr(recording, "METADATA_INTERVAL", 3600.0)
+    fsync = GatedFsync(recording.os.fsync)
+    monkeypatch.setattr(recording.os, "fsync", fsync)
+    trajectories = some_trajectories(5)
+    w = BagWriter(tmp_path / "bag", {"n_actions": 4, "n_observations": 16})
+    fsync.on_main = 0
+    # With the background syncs held, every trajectory is still written (and readable after
+    # a crash of the process: the data is in the OS's hands), and nothing waited for them.
+    for i, t in enumerate(trajectories):
+        w.write_trajectory(trajectory_messages(t, i + 1, 10**9 * (i + 1)))
+    assert fsync.on_main == 0 and fsync.background == 0
+    assert len(read_bag(tmp_path / "bag").trajectories) == 5
+    # An explicit flush writes metadata only once the pending syncs are done.
+    flusher = threading.Thread(target=w.flush)
+    flusher.start()
+    flusher.join(0.3)
+    assert flusher.is_alive(), "flush wrote the metadata before the syncs were done"
+    meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())
+    assert meta["rosbag2_bagfile_information"]["custom_data"]["gdpsr.trajectories"] == "0"
+    fsync.gate.set()
+    flusher.join(30)
+    assert not flusher.is_alive() and fsync.background >= 1
+    meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())
+    assert meta["rosbag2_bagfile_information"]["custom_data"]["gdpsr.trajectories"] == "5"
+    w.close()
+    assert all(
+        same(a, b)
+        for a, b in zip(read_bag(tmp_path / "bag").trajectories, trajectories, strict=True)
+    )
+
+
+def test_a_failed_background_fsync_is_raised_and_the_bag_keeps_what_was_synced(
+    tmp_path, monkeypatch
+):
+    import gdpsr_agent.recording as recording
+
+    fsync = GatedFsync(recording.os.fsync)
+    monkeypatch.setattr(recording.os, "fsync", fsync)
+    trajectories = some_trajectories(6)
+    fsync.gate.set()
+    w = record(tmp_path / "bag", trajectories[:3], close=False)
+    w.flush()  # 3 trajectories synced and in the metadata
+    fsync.fail = True
+    w.write_trajectory(trajectory_messages(trajectories[3], 4, 4 * 10**9))  # its sync fails
+    with pytest.raises(OSError, match="fsync of the bag file failed"):
+        for i, t in enumerate(trajectories[4:]):
+            w.write_trajectory(trajectory_messages(t, 5 + i, (5 + i) * 10**9))
+            w.flush()
+    # What the metadata counted stays readable (the agent stops recording here).
+    fsync.fail = False
+    contents = read_bag(tmp_path / "bag")
+    assert len(contents.trajectories) >= 3
+    assert all(same(a, b) for a, b in zip(contents.trajectories, trajectories, strict=False))
+    w2 = BagWriter(tmp_path / "bag")  # the next writer takes the bag up
+    assert w2.n_trajectories == len(contents.trajectories)
+    w2.close()
+
+
 @pytest.mark.parametrize("damage", ["truncate", "flip", "metadata", "missing_file", "cut_tail"])
 def test_damaged_bags_are_refused_and_left_untouched(tmp_path, damage):
     record(tmp_path / "bag", some_trajectories(8))

@@ -912,7 +912,7 @@ def write_markdown(path: Path, res: dict, args) -> None:
             f"{_fmt(r.get('steps_seconds'), '.1f')} s = "
             f"**{_fmt(r['steps_per_second'], '.0f')} steps/s** with the agent recording its "
             "bag (the default whenever `checkpoint_dir` is set: every trajectory's chunk "
-            "flushed and fsynced), and "
+            "flushed, and fsynced in a background thread), and "
             f"{r.get('steps_measured_no_recording', 0)} steps in "
             f"{_fmt(r.get('steps_seconds_no_recording'), '.1f')} s = "
             f"**{_fmt(r.get('steps_per_second_no_recording'), '.0f')} steps/s** with "

@@ -7,8 +7,12 @@ A bag is a folder, as ``ros2 bag record`` makes it: ``metadata.yaml`` and one or
 
 Crash safety. Every completed trajectory is written as its ``action`` and ``observation``
 messages (MCAP ``sequence`` = the trajectory's number in the bag), then the MCAP chunk is closed
-and the file flushed and fsynced, so a crash (even SIGKILL) costs at most the trajectory in
-progress: a reader takes every complete, CRC-checked chunk of an unfinished file. The file of a
+and the file flushed, so a crash of the process (even SIGKILL) costs at most the trajectory in
+progress: a reader takes every complete, CRC-checked chunk of an unfinished file. The fsync
+that makes the chunk survive a power loss too runs in a background thread (it was most of the
+cost of recording, paid before the agent's next action); ``metadata.yaml`` is only written
+after everything it counts is fsynced, so a power loss costs the trajectories whose sync was in
+flight (typically none or one) and never makes the bag look truncated. The file of a
 recorder that crashed has no MCAP summary or footer; the next :class:`BagWriter` on the bag
 checks it and rewrites it complete (temporary file + rename) before adding its own file.
 ``metadata.yaml`` (replaced atomically: temporary file + rename) records the counts and how
@@ -30,6 +34,7 @@ import os
 import re
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -151,6 +156,68 @@ def message_definition(msg_type: str) -> str:
         parts.append(f"{_SEPARATOR}\nMSG: {dep}\n{text}")
         stack.extend(reversed(_field_types(text, pkg)))
     return "\n".join([main, *parts])
+
+
+class _BackgroundSync:
+    """``os.fsync`` of one file descriptor in a thread, requested without waiting for it.
+
+    :meth:`request` asks for a sync of everything written so far and returns at once;
+    :meth:`drain` waits until every request made before it is synced. A failed fsync is kept
+    and raised (as ``OSError``) by every later :meth:`request` and :meth:`drain`: the caller
+    learns of it at its next commit, and no later commit is taken for synced.
+    """
+
+    def __init__(self, fd: int) -> None:
+        self._fd = fd
+        self._cv = threading.Condition()
+        self._requested = 0  # requests made
+        self._synced = 0  # requests known to be on disk
+        self._error: OSError | None = None
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name="bag-fsync", daemon=True)
+        self._thread.start()
+
+    def _raise_failure(self) -> None:
+        if self._error is not None:
+            raise OSError(f"fsync of the bag file failed: {self._error}") from self._error
+
+    def request(self) -> None:
+        with self._cv:
+            self._raise_failure()
+            self._requested += 1
+            self._cv.notify_all()
+
+    def drain(self) -> None:
+        with self._cv:
+            while self._synced < self._requested and self._error is None:
+                self._cv.wait()
+            self._raise_failure()
+
+    def stop(self) -> None:
+        """Finish the pending syncs (a failure is not raised here) and end the thread."""
+        with self._cv:
+            self._stop = True
+            self._cv.notify_all()
+        self._thread.join()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while self._synced == self._requested and not self._stop:
+                    self._cv.wait()
+                if self._synced == self._requested or self._error is not None:
+                    return  # stopped with nothing pending, or failed
+                target = self._requested
+            try:
+                os.fsync(self._fd)  # releases the GIL: the writer's thread goes on meanwhile
+            except OSError as exc:
+                with self._cv:
+                    self._error = exc
+                    self._cv.notify_all()
+                return
+            with self._cv:
+                self._synced = target
+                self._cv.notify_all()
 
 
 # -------------------------------------------------------------------------------- metadata
@@ -485,8 +552,8 @@ class BagWriter:
     action_topic, observation_topic : str
         Recorded topic names (fully qualified, as rosbag2 names them).
     fsync : bool
-        fsync the file after every trajectory and ``metadata.yaml`` whenever it is rewritten
-        (power-loss safety too).
+        fsync the file after every trajectory (in a background thread) and ``metadata.yaml``
+        whenever it is rewritten (power-loss safety too).
 
     Attributes
     ----------
@@ -539,6 +606,7 @@ class BagWriter:
             name = f"{self.path.name or 'bag'}_{len(self._files)}_{time.time_ns()}.mcap"
         self._name = name
         self._file = open(self.path / name, "xb")  # noqa: SIM115 - closed in close()
+        self._sync = _BackgroundSync(self._file.fileno()) if self.fsync else None
         self._mcap = McapWriter(self._file, chunk_size=1 << 40, compression=CompressionType.ZSTD)
         self._mcap.start(profile="ros2", library="gdpsr recording")
         self._files.append(name)
@@ -685,11 +753,17 @@ class BagWriter:
         self._commit(metadata=True)
 
     def _commit(self, metadata: bool = False) -> None:
-        self._mcap.flush()
-        if self.fsync:
-            os.fsync(self._file.fileno())
+        self._mcap.flush()  # in the OS's hands: a crash of this process loses nothing now
+        due = metadata or time.monotonic() - self._metadata_time >= METADATA_INTERVAL
+        if self._sync is not None:
+            if due:  # the metadata counts only what is on disk
+                self._sync.drain()
+                os.fsync(self._file.fileno())
+            else:
+                self._sync.request()
+        # Read only by _write_metadata, which runs after a full sync (or with fsync off).
         self._committed[self._name] = self._file.tell()
-        if metadata or time.monotonic() - self._metadata_time >= METADATA_INTERVAL:
+        if due:
             self._write_metadata()
 
     def _write_metadata(self) -> None:
@@ -747,6 +821,8 @@ class BagWriter:
         if self._closed:
             return
         self._closed = True
+        if self._sync is not None:
+            self._sync.stop()  # a failed background sync is retried by the fsync below
         self._mcap.finish()
         self._file.flush()
         if self.fsync:

@@ -4,7 +4,15 @@ import numpy as np
 import pytest
 from sklearn.ensemble import ExtraTreesRegressor
 
+import gdpsr_agent.forest as forest_module
 from gdpsr_agent.forest import FlatForest
+
+
+@pytest.fixture(params=["sklearn", "numpy"])
+def evaluator(request, monkeypatch):
+    """Each test once with scikit-learn's compiled trees, once with the numpy descent alone."""
+    monkeypatch.setattr(forest_module, "USE_SKLEARN", request.param == "sklearn")
+    return request.param
 
 
 def _fit(n=300, n_features=4, n_estimators=7, seed=0):
@@ -17,7 +25,7 @@ def _fit(n=300, n_features=4, n_estimators=7, seed=0):
     return reg.fit(X, y), X
 
 
-def test_predict_equals_sklearn_on_random_inputs():
+def test_predict_equals_sklearn_on_random_inputs(evaluator):
     reg, X = _fit()
     flat = FlatForest.from_sklearn(reg)
     rng = np.random.default_rng(1)
@@ -25,9 +33,33 @@ def test_predict_equals_sklearn_on_random_inputs():
     np.testing.assert_array_equal(flat.predict(Xt), reg.predict(Xt))
     assert flat.n_trees == 7 and flat.n_features == 4
     assert flat.n_nodes == sum(e.tree_.node_count for e in reg.estimators_)
+    assert (flat.__dict__.get("_routed") is not None) == (evaluator == "sklearn")
 
 
-def test_predict_equals_sklearn_at_and_around_thresholds():
+@pytest.mark.parametrize("n_estimators", [1, 2, 3, 8, 25])
+def test_routed_tree_reaches_every_trees_leaves(n_estimators):
+    """The compiled path's router sends tree j's copy of each input to tree j's root."""
+    reg, X = _fit(n=120, n_features=3, n_estimators=n_estimators, seed=n_estimators)
+    flat = FlatForest.from_sklearn(reg)
+    rng = np.random.default_rng(0)
+    Xt = np.vstack([X, rng.normal(size=(200, 3)) * 2])
+    np.testing.assert_array_equal(flat.apply(Xt) - flat.tree_offsets[:-1], reg.apply(Xt))
+    np.testing.assert_array_equal(flat.predict(Xt), reg.predict(Xt))
+    assert flat.__dict__["_routed"].node_count == flat.n_nodes + n_estimators - 1
+
+
+def test_without_sklearn_the_numpy_descent_gives_the_same_leaves(monkeypatch):
+    import sys
+
+    reg, X = _fit(seed=4)
+    expected = FlatForest.from_sklearn(reg).apply(X)
+    flat = FlatForest.from_arrays(FlatForest.from_sklearn(reg).to_arrays())
+    monkeypatch.setitem(sys.modules, "sklearn.tree._tree", None)  # import fails, as without it
+    np.testing.assert_array_equal(flat.apply(X), expected)
+    assert flat.__dict__["_routed"] is None
+
+
+def test_predict_equals_sklearn_at_and_around_thresholds(evaluator):
     # Adversarial inputs: every split threshold itself and its float32/float64 neighbours, where
     # a float64 comparison would decide differently from scikit-learn's float32 one.
     reg, X = _fit(n=200, n_features=3, n_estimators=5, seed=3)
@@ -55,7 +87,7 @@ def test_predict_equals_sklearn_at_and_around_thresholds():
     np.testing.assert_array_equal(flat.apply(Xa) - flat.tree_offsets[:-1], reg.apply(Xa))
 
 
-def test_apply_matches_sklearn_leaves():
+def test_apply_matches_sklearn_leaves(evaluator):
     reg, X = _fit(seed=5)
     flat = FlatForest.from_sklearn(reg)
     leaves = flat.apply(X)
@@ -100,7 +132,7 @@ def _stump():
     )
 
 
-def test_hand_built_stump():
+def test_hand_built_stump(evaluator):
     flat = FlatForest.from_arrays(_stump())
     np.testing.assert_array_equal(flat.predict([[0.0], [0.5], [0.6], [-7.0]]), [1, 1, 3, 1])
 
@@ -125,7 +157,7 @@ def test_invalid_arrays_raise(change):
         FlatForest.from_arrays(arrays)
 
 
-def test_missing_key_and_bad_inputs_raise():
+def test_missing_key_and_bad_inputs_raise(evaluator):
     arrays = _stump()
     del arrays["value"]
     with pytest.raises(ValueError, match="value"):

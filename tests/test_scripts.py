@@ -114,3 +114,53 @@ def _environ_if_exec(pid: int) -> dict[str, str] | None:
 def test_every_entry_script_sources_env_sh(script):
     text = (ROOT / "scripts" / script).read_text()
     assert "env.sh" in text, f"scripts/{script} does not source scripts/env.sh"
+
+
+LAUNCHING_SCRIPT = """
+import sys, time
+sys.path.insert(0, sys.argv[1])
+from launcher import Launch
+launch = Launch(__import__("pathlib").Path(sys.argv[2]))
+try:
+    print(launch.start("env").pid, flush=True)
+    while True:
+        time.sleep(0.1)
+finally:
+    launch.stop_all()
+    print("stopped", flush=True)
+"""
+
+
+def test_a_script_sent_sigterm_stops_the_nodes_it_launched(tmp_path):
+    """scripts/demo, bench and experiment --through-ros start nodes with Launch: SIGTERM to
+    the script (e.g. from `timeout`) must not leave the nodes running without it."""
+    import sys
+    import time
+
+    script = subprocess.Popen(
+        [sys.executable, "-c", LAUNCHING_SCRIPT, str(ROOT / "scripts" / "lib"), str(tmp_path)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    node_pid = None
+    try:
+        node_pid = int(script.stdout.readline())
+        time.sleep(1.0)  # the node is up (its start-up is not what this test is about)
+        script.send_signal(signal.SIGTERM)
+        script.wait(30)  # ended by the KeyboardInterrupt, after its finally block:
+        assert "stopped" in script.stdout.read()
+        try:
+            os.kill(node_pid, 0)  # signal 0: only asks whether the process exists
+            still_running = True
+        except ProcessLookupError:
+            still_running = False
+        assert not still_running, "the env node outlived the script that started it"
+    finally:
+        if script.poll() is None:
+            script.kill()
+            script.wait()
+        if node_pid is not None:  # the test's own grandchild, if the script left it behind
+            try:
+                os.kill(node_pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass

@@ -3,7 +3,8 @@
 Each node is started the way ``ros2 run`` would (through ``scripts/run``) with the same params
 YAML (one section per node name) and an optional namespace, writes its own log file, and is
 stopped with SIGINT (then SIGKILL after a grace period). If a node dies on its own, the launcher
-says which, with its exit code and the tail of its log, and stops the others.
+says which, with its exit code and the tail of its log, and stops the others. A script that
+starts nodes and is sent SIGTERM stops them as on Ctrl-C (its ``finally: stop_all()`` runs).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -45,6 +47,23 @@ def log_tail(path: Path, lines: int = 20) -> str:
         return "(no log)"
 
 
+def _interrupt(signum, _frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def stop_nodes_on_sigterm() -> None:
+    """Make SIGTERM raise KeyboardInterrupt in this script, as SIGINT does.
+
+    SIGTERM's default action ends the script at once, without its ``finally`` blocks, and the
+    nodes it started would go on running, orphaned. Installed only from the main thread and
+    only where SIGTERM still has its default action (a script with its own handler keeps it).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _interrupt)
+
+
 @dataclass
 class Launch:
     """A set of node processes started together and stopped together."""
@@ -58,6 +77,7 @@ class Launch:
     def start(self, key: str, extra: Sequence[str] = ()) -> subprocess.Popen:
         """Start node ``key`` (see :data:`NODES`) with ``extra`` ROS arguments."""
         package, executable, _name = NODES[key]
+        stop_nodes_on_sigterm()
         self.log_dir.mkdir(parents=True, exist_ok=True)
         ros_args = ["--ros-args", "--params-file", str(self.params or default_params())]
         if self.namespace:

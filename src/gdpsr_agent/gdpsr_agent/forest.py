@@ -3,6 +3,13 @@
 The agent publishes its Q-function in a ``PolicySnapshot`` message and stores it in ``.npz``
 checkpoints; both carry the trees as plain arrays (no pickle). :class:`FlatForest` holds those
 arrays and predicts exactly what scikit-learn's ``ExtraTreesRegressor.predict`` predicts.
+
+Where scikit-learn is installed (always, for gdpsr's own nodes and scripts), the trees are
+evaluated by its compiled tree code: the arrays are loaded once into one scikit-learn ``Tree``
+whose first levels route each input to tree ``j`` on an extra input column holding ``j``, so a
+whole forest is one call (one state's Q-values took ~0.45 ms with the numpy descent, paid at
+every step an agent takes). Without scikit-learn (a subscriber acting with numpy alone) the
+same leaves come from a numpy descent; both give identical leaves (tested).
 """
 
 from __future__ import annotations
@@ -13,8 +20,14 @@ import numpy as np
 
 __all__ = ["FlatForest"]
 
-#: Tree levels :meth:`FlatForest.apply` descends between two checks for finished descents.
+#: Tree levels the numpy descent goes down between two checks for finished descents.
 LEVELS_PER_PASS = 4
+
+#: Whether :meth:`FlatForest.apply` uses scikit-learn's compiled trees when it is installed
+#: (``False``: always the numpy descent, as a subscriber without scikit-learn runs it).
+USE_SKLEARN = True
+
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 #: Keys of :meth:`FlatForest.to_arrays` (and of :meth:`FlatForest.from_arrays`).
 ARRAY_KEYS = (
@@ -98,6 +111,7 @@ class FlatForest:
         set_(self, "_children", children.ravel())  # index 2 * node + goes_left
         set_(self, "_split_feature", np.where(leaf, 0, self.feature))
         set_(self, "_is_leaf", leaf)
+        set_(self, "_tree_ids", np.arange(self.n_trees, dtype=np.float32))
 
     def _validate_structure(self) -> None:
         offsets = self.tree_offsets
@@ -190,18 +204,17 @@ class FlatForest:
             )
         # scikit-learn casts the inputs to float32 and compares them with float64 thresholds;
         # doing exactly the same makes every split decision identical.
-        with np.errstate(over="ignore"):
-            X32 = X.astype(np.float32)
-        if not np.all(np.isfinite(X32)):
+        if X.size and not np.abs(X).max() <= _FLOAT32_MAX:  # NaN fails it too
             raise ValueError("X must be finite (and within float32 range)")
-        return X32.astype(np.float64)
+        return X.astype(np.float32)
 
     def apply(self, X) -> np.ndarray:
         """Global index of the leaf that each sample reaches in each tree.
 
-        All trees and samples descend together, :data:`LEVELS_PER_PASS` levels per pass over
-        the descents that have not reached a leaf yet (a leaf is its own child, so the
-        extra levels of a pass keep it where it is).
+        With scikit-learn, one call of its compiled tree code on the routed tree (see the
+        module's docstring); without it, all trees and samples descend together in numpy,
+        :data:`LEVELS_PER_PASS` levels per pass over the descents that have not reached a leaf
+        yet (a leaf is its own child, so the extra levels of a pass keep it where it is).
 
         Parameters
         ----------
@@ -214,8 +227,17 @@ class FlatForest:
 
         """
         X = self._check_inputs(X)
+        routed = self._routed_tree() if USE_SKLEARN else None
+        if routed is not None:
+            n, T = X.shape[0], self.n_trees
+            rows = np.empty((n, T, self.n_features + 1), dtype=np.float32)
+            rows[:, :, :-1] = X[:, None, :]  # sample-major: row (i, j) is sample i for tree j
+            rows[:, :, -1] = self._tree_ids
+            leaves = routed.apply(rows.reshape(n * T, -1))
+            leaves -= T - 1
+            return leaves.reshape(n, T)
         n, n_features = X.shape
-        x = X.ravel()
+        x = X.ravel()  # float32, compared with the float64 thresholds in float64
         children, feature, threshold = self._children, self._split_feature, self.threshold
         node = np.tile(self.tree_offsets[:-1], n)  # (n * n_trees,) sample-major
         row_start = np.repeat(np.arange(0, n * n_features, n_features), self.n_trees)
@@ -228,6 +250,53 @@ class FlatForest:
             node[active] = nd
             active = active[~self._is_leaf[nd]]
         return node.reshape(n, self.n_trees)
+
+    def _routed_tree(self):
+        """The forest as one scikit-learn ``Tree`` (built on first use), or None without it.
+
+        Nodes ``0 .. n_trees - 2`` are a balanced binary search on the extra input column
+        ``n_features`` (the tree index ``j``, thresholds ``m - 0.5``) that leads to the root
+        of tree ``j``; node ``n`` of this forest is node ``n + n_trees - 1`` of it.
+        """
+        cached = self.__dict__.get("_routed")
+        if cached is not None or "_routed" in self.__dict__:
+            return cached
+        try:
+            from sklearn.tree._tree import NODE_DTYPE, Tree
+        except ImportError:  # a subscriber acting with numpy alone
+            object.__setattr__(self, "_routed", None)
+            return None
+        T, shift = self.n_trees, self.n_trees - 1
+        nodes = np.zeros(shift + self.n_nodes, dtype=NODE_DTYPE)
+        leaf = self._is_leaf
+        tree_part = nodes[shift:]
+        tree_part["left_child"] = np.where(leaf, -1, self.children_left + shift)
+        tree_part["right_child"] = np.where(leaf, -1, self.children_right + shift)
+        tree_part["feature"] = np.where(leaf, -2, self.feature)  # scikit-learn's leaf marks
+        tree_part["threshold"] = np.where(leaf, -2.0, self.threshold)
+        roots = self.tree_offsets[:-1] + shift
+        order = iter(range(shift))  # router nodes in depth-first order, the root first
+
+        def route(lo: int, hi: int) -> int:
+            if hi - lo == 1:
+                return int(roots[lo])
+            node, mid = next(order), (lo + hi) // 2
+            nodes[node]["feature"] = self.n_features
+            nodes[node]["threshold"] = mid - 0.5  # exact in float32: tree ids < mid go left
+            nodes[node]["left_child"] = route(lo, mid)
+            nodes[node]["right_child"] = route(mid, hi)
+            return node
+
+        route(0, T)
+        tree = Tree(self.n_features + 1, np.ones(1, dtype=np.intp), 1)
+        tree.__setstate__({
+            "max_depth": 0,  # informative only; apply follows the children
+            "node_count": nodes.shape[0],
+            "nodes": nodes,
+            "values": np.zeros((nodes.shape[0], 1, 1)),
+        })  # fmt: skip
+        object.__setattr__(self, "_routed", tree)
+        return tree
 
     def predict(self, X) -> np.ndarray:
         """Mean of the trees' predictions, equal to scikit-learn's ``predict``.

@@ -258,9 +258,8 @@ class FlatForest:
         ``n_features`` (the tree index ``j``, thresholds ``m - 0.5``) that leads to the root
         of tree ``j``; node ``n`` of this forest is node ``n + n_trees - 1`` of it.
         """
-        cached = self.__dict__.get("_routed")
-        if cached is not None or "_routed" in self.__dict__:
-            return cached
+        if "_routed" in self.__dict__:  # built (or found impossible) before
+            return self.__dict__["_routed"]
         try:
             from sklearn.tree._tree import NODE_DTYPE, Tree
         except ImportError:  # a subscriber acting with numpy alone

@@ -205,8 +205,8 @@ class _BackgroundSync:
             with self._cv:
                 while self._synced == self._requested and not self._stop:
                     self._cv.wait()
-                if self._synced == self._requested or self._error is not None:
-                    return  # stopped with nothing pending, or failed
+                if self._synced == self._requested:
+                    return  # stopped, nothing pending
                 target = self._requested
             try:
                 os.fsync(self._fd)  # releases the GIL: the writer's thread goes on meanwhile

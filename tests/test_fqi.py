@@ -144,8 +144,13 @@ def test_growing_iterations_equal_the_textbook_loop(chain_data):
     np.testing.assert_array_equal(fqi.regressor_.predict(probe), reg.predict(probe))
 
 
-def _trajectory_like_data(seed: int, n: int = 400, k: int = 3):
-    """Continuous states where s_t is s'_{t-1} within episodes of 8 steps, as in a run."""
+def _trajectory_like_data(seed: int, n: int = 400, k: int = 3, twins: bool = False):
+    """Continuous states where s_t is s'_{t-1} within episodes of 8 steps, as in a run.
+
+    ``twins``: every other ``s_t`` is moved by two float64 ulps away from ``s'_{t-1}``, so
+    that many states are distinct in float64 and equal in float32 (what the trees compare),
+    as in a TPSR run.
+    """
     rng = np.random.default_rng(seed)
     walk = np.round(rng.random((n + n // 8, k)), 3)  # rounded: repeated values and ties
     states, next_states = [], []
@@ -154,6 +159,8 @@ def _trajectory_like_data(seed: int, n: int = 400, k: int = 3):
         states.append(episode[:-1])
         next_states.append(episode[1:])
     states, next_states = np.vstack(states), np.vstack(next_states)
+    if twins:
+        states[::2] = np.nextafter(np.nextafter(states[::2], 2.0), 2.0)
     actions = rng.integers(0, 3, states.shape[0])
     terminals = np.zeros(states.shape[0], dtype=bool)
     terminals[7::8] = rng.random(terminals[7::8].size) < 0.5
@@ -161,14 +168,19 @@ def _trajectory_like_data(seed: int, n: int = 400, k: int = 3):
     return states, actions, rewards, next_states, terminals
 
 
+@pytest.mark.parametrize("twins", [False, True])
 @pytest.mark.parametrize("mode", ["refit", "frozen"])
-def test_iterations_equal_the_textbook_loop_on_scikit_learns_forest(mode):
-    # The direct tree growth, the shared evaluation of training inputs and successors and
-    # the sparse leaf refresh must give bit for bit what the plain loop gives with
-    # ExtraTreesRegressor.fit / predict and a per-leaf mean: same trees, same Q.
+def test_iterations_equal_the_textbook_loop_on_scikit_learns_forest(mode, twins):
+    # The direct tree growth, the shared evaluation of training inputs and successors (one
+    # per state distinct in float32) and the sparse leaf refresh must give bit for bit what
+    # the plain loop gives with ExtraTreesRegressor.fit / predict and a per-leaf mean: same
+    # trees, same Q.
     from sklearn.ensemble import ExtraTreesRegressor
 
-    s, a, r, s2, term = _trajectory_like_data(4)
+    s, a, r, s2, term = _trajectory_like_data(4, twins=twins)
+    if twins:  # the case this exercises: states that only float32 equates
+        both = np.vstack([s, s2])
+        assert len(np.unique(both.astype(np.float32), axis=0)) < len(np.unique(both, axis=0))
     gamma, n_iter, n_grow = 0.9, 6, 3
     fqi = FittedQIteration(
         3, gamma=gamma, n_iterations=n_iter, grow_iterations=n_grow, mode=mode, tol=0.0,

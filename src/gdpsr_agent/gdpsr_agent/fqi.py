@@ -236,10 +236,13 @@ class FittedQIteration:
         # rows [state, action] of the distinct states among s and s'; each is evaluated once
         # per iteration and its values shared. Many transitions lead to the same state (every
         # trajectory starts at b1, paths repeat, and s_t is s'_{t-1}), so on GW-25 this is
-        # about a third of the rows of evaluating both sets, with identical values.
+        # about a third of the rows of evaluating both sets, with identical values. The trees
+        # compare float32 inputs (scikit-learn casts X to float32 to fit and to evaluate), so
+        # states are told apart in float32: states equal there share every leaf and every
+        # Q-value, and on GW-25 that leaves 60 % of the float64-distinct ones.
         live = np.flatnonzero(~terminals)
         distinct, which = np.unique(
-            np.vstack([states, next_states[live]]), axis=0, return_inverse=True
+            np.vstack([states, next_states[live]]).astype(np.float32), axis=0, return_inverse=True
         )
         which = which.reshape(-1)
         X_eval = state_action_inputs(distinct, n_actions)  # (n_distinct * A, k + 1)

@@ -241,3 +241,42 @@ def test_bad_parameters_and_malformed_observations_are_refused(nodes, ros_contex
         client.close()
     assert agent.poll() is None
     assert nodes.stop(agent) == 0 and nodes.stop(env) == 0
+
+
+def test_a_completed_trajectory_wakes_the_learning_thread(monkeypatch):
+    # The learning thread is woken when a training trajectory completes (with sync_learning
+    # acting waits for it), not only by its idle poll: with the poll at a minute, the batch
+    # that trajectory made due is learned at once.
+    import time
+
+    import rclpy
+
+    from gdpsr_agent import agent_node as an
+    from gdpsr_msgs.msg import Observation
+    from gdpsr_msgs.srv import DescribeEnv
+
+    monkeypatch.setattr(an, "LEARN_POLL_SECONDS", 60.0)
+    args = ["--ros-args", "-p", "first_batch:=1", "-p", "mode:=regular", "-p", "eval_every:=0"]
+    args += ["-p", "fqi_iterations:=2", "-p", "n_estimators:=2", "-p", "sync_learning:=true"]
+    rclpy.init(args=args)  # the node takes the default context
+    node = None
+    try:
+        node = an.AgentNode()
+        time.sleep(0.2)  # the learning thread is now in its (minute-long) idle wait
+        with node._lock:
+            session = node.session = node.make_session(
+                DescribeEnv.Response(n_actions=2, n_observations=2, max_steps=2)
+            )
+            d = session.begin_episode(1)
+            first = session.observe(d.episode_id, 1, d.action, 0, 0.0, False, False)
+            assert first.completed is None and first.next is not None
+            done = session.observe(d.episode_id, 2, first.next.action, 1, 1.0, True, False)
+            assert done.completed is not None
+            node.on_result(done, Observation())
+        learned = lambda: getattr(node.learner, "n_trajectories_", 0) == 1  # noqa: E731
+        wait_for(learned, 20, "the batch learned (before the idle poll's minute)")
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -46,6 +46,10 @@ from gdpsr_msgs.srv import DescribeEnv, LoadModel, SaveModel
 #: Minimum seconds between two status publications caused by traffic (a held-back one
 #: follows within this time).
 STATUS_MIN_INTERVAL = 0.5
+#: Seconds the idle learning thread waits before it looks for a due batch again. It is woken at
+#: once when a training trajectory completes (the usual way a batch becomes due) and on close;
+#: the timeout catches the rest (a resumed run, a parameter change).
+LEARN_POLL_SECONDS = 0.02
 
 PARAMS = (
     ParamSpec(
@@ -261,6 +265,7 @@ class AgentNode(EpisodeNode):
         # the env<->agent loop to tens of steps per second; one thread spinning the node and
         # one learning keep the loop fast and never stall it.
         self._stop_learning = threading.Event()
+        self._learn_wake = threading.Event()
         self._learner_thread = threading.Thread(
             target=self._learn_loop, name="gdpsr-learning", daemon=True
         )
@@ -412,6 +417,7 @@ class AgentNode(EpisodeNode):
     def close(self) -> None:
         """Stop learning and finish the recording (called by run_node at shutdown)."""
         self._stop_learning.set()
+        self._learn_wake.set()
         if self._learner_thread.is_alive():  # a cycle in progress ends first (its checkpoint)
             self._learner_thread.join(timeout=60.0)
         with self._lock:
@@ -497,6 +503,8 @@ class AgentNode(EpisodeNode):
     def on_result(self, result: Observed, msg: Observation) -> None:
         """Record, log evaluations and keep the status current."""
         self._record(msg, result.completed is not None)
+        if result.completed is not None:
+            self._learn_wake.set()  # a batch may be due: with sync_learning, acting waits on it
         if result.evaluated is not None:
             n, success = self.session.evaluations[-1]
             self.get_logger().info(f"evaluation at {n} trajectories: success {success:.2f}")
@@ -528,6 +536,7 @@ class AgentNode(EpisodeNode):
     def _learn_loop(self) -> None:
         """The learning thread: run every due cycle until the node closes."""
         while not self._stop_learning.is_set():
+            self._learn_wake.clear()  # before looking: a completion from now on wakes the wait
             try:
                 learned = self._learn_cycle()
             except Exception as exc:  # noqa: BLE001 - a fault halts learning, not the node
@@ -535,7 +544,7 @@ class AgentNode(EpisodeNode):
                 self.get_logger().error(self.halted)
                 return
             if not learned:
-                self._stop_learning.wait(0.02)
+                self._learn_wake.wait(LEARN_POLL_SECONDS)
 
     def _learn_cycle(self) -> bool:
         """Relearn + replan on the next due batch, outside the session lock.

@@ -18,6 +18,7 @@ def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
             "--only", "split", "fqi", "brand", "memory", "memory_oneshot",
             "--fqi-trajectories", "110", "--fqi-repeats", "2", "--fqi-episodes", "20",
             "--split-budget", "120", "--brand-trajectories", "150", "--brand-extra", "10",
+            "--brand-refine", "3",
             "--memory-sizes", "110", "--memory-oneshot-sizes", "110",
             "--out", str(out), "--out-dir", str(tmp_path / "runs"),
         ],
@@ -35,6 +36,9 @@ def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
     # Wedin's theorem: the sine of the measured angle never exceeds the bound reported with it.
     assert 0.0 < brand["gap"] and np.sin(brand["angle"]) <= brand["wedin_bound"]
     assert brand["singular_values"][0] == 1.0
+    # Subspace iterations against P_TH after each update remove most of the truncation error.
+    (refined,) = brand["refined"]
+    assert refined["iterations"] == 3 and refined["angle"] < brand["angle"] / 10
     text = out.read_text()
     assert "Brand update" in text and "Wedin's theorem" in text
     assert [row["trajectories"] for row in res["memory_oneshot"]["rows"]] == [110]

@@ -134,8 +134,33 @@ def bench_fqi(args) -> dict:
 
 
 # -------------------------------------------------------------------------------------- brand
-def _brand_stream(batches, pomdp, extra_rank: int, recompute_last: int, dense_limit: int):
-    """Feed the batches to an OnlineTPSR, timing its Brand update and a fresh SVD of P_TH."""
+def _subspace_iterations(svd, P, n: int) -> None:
+    """Refine the factors by ``n`` block subspace iterations against ``P`` (Rayleigh-Ritz).
+
+    Each iteration is ``U = orth(P V)``, ``V R = qr(Pᵀ U)``, then the SVD of the small ``Rᵀ``
+    rotates both; the error in the rank-3 subspace shrinks by about ``(σ_{r+1}/σ_3)²`` per
+    iteration, ``r`` the working rank.
+    """
+    import scipy.linalg as la
+
+    V = svd.V
+    for _ in range(n):
+        Qu, _ = la.qr(P @ V, mode="economic", check_finite=False)
+        Qv, R = la.qr(P.T @ Qu, mode="economic", check_finite=False)
+        a, s, bt = la.svd(R.T, check_finite=False)
+        V = Qv @ bt.T
+    svd.U, svd.S, svd.V = Qu @ a, s, V
+
+
+def _brand_stream(
+    batches, pomdp, extra_rank: int, recompute_last: int, dense_limit: int, refine: int = 0
+):
+    """Feed the batches to an OnlineTPSR, timing its Brand update and a fresh SVD of P_TH.
+
+    ``refine``: after each Brand update, also build P_TH from the statistics and run this many
+    subspace iterations against it (timed with the update): an online scheme that is exact
+    to a tolerance instead of carrying the truncation error.
+    """
     import scipy.sparse.linalg as spla
 
     from gdpsr_agent.brand_svd import limit_blas_threads
@@ -156,6 +181,8 @@ def _brand_stream(batches, pomdp, extra_rank: int, recompute_last: int, dense_li
             svd.add_rows(change.n_new_tests)
             svd.add_columns(change.n_new_histories)
             svd.update_columns(change.columns, change.delta())
+            if refine:
+                _subspace_iterations(svd, tpsr.statistics_.p_th(), refine)
             t2 = time.perf_counter()
             tpsr._build_model()
         totals["stats"] += t1 - t0
@@ -223,6 +250,16 @@ def bench_brand(args) -> dict:
                 "angle": angle_of(t_er),
             }
         )
+    refined = []
+    for n_it in args.brand_refine:
+        t_rf, _, _, pb_rf, _ = _brand_stream(batches, pomdp, 5, last, 0, refine=n_it)
+        refined.append(
+            {
+                "iterations": n_it,
+                "seconds": float(np.median(pb_rf["brand"])),
+                "angle": angle_of(t_rf),
+            }
+        )
     out = {
         "trajectories": n_total,
         "shape": list(P.shape),
@@ -242,6 +279,7 @@ def bench_brand(args) -> dict:
         "brand_seconds_total": totals["brand"],
         "last_batches": last,
         "extra": extra,
+        "refined": refined,
     }
     say(f"[brand] P_TH {P.shape[0]}x{P.shape[1]} ({P.nnz} nonzeros) at {n_total} trajectories")
     say(
@@ -264,6 +302,12 @@ def bench_brand(args) -> dict:
         say(
             f"[brand] extra_rank {e['extra_rank']:3d}: Brand {e['brand_seconds'] * 1e3:.2f} ms "
             f"per batch, angle {e['angle']:.2e} rad"
+        )
+    for e in refined:
+        say(
+            f"[brand] Brand + {e['iterations']} subspace iteration(s) on P_TH: "
+            f"{e['seconds'] * 1e3:.2f} ms per batch ({best / e['seconds']:.1f}x), angle "
+            f"{e['angle']:.2e} rad"
         )
     return out
 
@@ -881,6 +925,25 @@ def write_markdown(path: Path, res: dict, args) -> None:
             for e in b.get("extra", [])
         ]
         L.append("")
+        if b.get("refined"):
+            best = min(v for v in (b["svds_seconds"], b["dense_seconds"]) if v)
+            L += [
+                "An online update can also be made exact to a tolerance: after each Brand "
+                "update, build P_TH from the statistics (they are kept anyway) and run a few "
+                "block subspace iterations against it from the updated factors (Rayleigh-Ritz; "
+                "the error shrinks by about (σ9/σ3)² per iteration at working rank 8). That "
+                "meets the angle, but it is then no longer faster than recomputing:",
+                "",
+                "| Brand + subspace iterations on P_TH | ms per batch | recompute / it | "
+                "angle (rad) |",
+                "|---|---|---|---|",
+            ]
+            L += [
+                f"| {e['iterations']} | {e['seconds'] * 1e3:.2f} | "
+                f"{best / e['seconds']:.1f}× | {e['angle']:.2e} |"
+                for e in b["refined"]
+            ]
+            L.append("")
     if "ros" in res:
         r = res["ros"]
         L += [
@@ -1082,6 +1145,13 @@ def parse_args(argv):
         nargs="*",
         default=[20, 60],
         help="also measure the Brand update keeping this many extra triplets",
+    )
+    p.add_argument(
+        "--brand-refine",
+        type=int,
+        nargs="*",
+        default=[1, 2, 3],
+        help="also measure Brand followed by this many subspace iterations against P_TH",
     )
     p.add_argument(
         "--brand-dense-limit",

@@ -42,3 +42,45 @@ def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
     text = out.read_text()
     assert "Brand update" in text and "Wedin's theorem" in text
     assert [row["trajectories"] for row in res["memory_oneshot"]["rows"]] == [110]
+
+
+def test_fig2_reports_a_whole_measured_figure(tmp_path):
+    # Two experiment folders (all GW-25 curves, all GW-47 curves) at 100 runs: their wall
+    # times add up to the figure's, reported as measured rather than extrapolated.
+    runs = tmp_path / "runs"
+    curves = [("adaptive", 0.2), ("adaptive", 0.5), ("regular", None)]
+    for world, wall, per_run in (("gw25", 2400.0, 16.0), ("gw47", 900.0, 6.0)):
+        folder = runs / f"fig2-{world}"
+        folder.mkdir(parents=True)
+        summary = {
+            "world": world,
+            "oracle": {"mdp": 0.9, "pomdp": 0.8},
+            "curves": [
+                {
+                    "mode": m,
+                    "epsilon": e,
+                    "trajectories": [600],
+                    "mean": [0.5],
+                    "std": [0.1],
+                    "runs": 100,
+                    "seconds_per_run": per_run,
+                }  # fmt: skip
+                for m, e in curves
+            ],
+        }
+        (folder / "summary.json").write_text(json.dumps(summary))
+        (folder / "spec.json").write_text(json.dumps({"world": world, "seconds": wall}))
+    out = tmp_path / "BENCH.md"
+    r = subprocess.run(
+        [
+            sys.executable, str(ROOT / "scripts" / "lib" / "bench.py"), "--only", "fig2",
+            "--fig2-from", str(runs), "--fig2-full", str(runs / "fig2-gw25"),
+            str(runs / "fig2-gw47"), "--out", str(out), "--out-dir", str(tmp_path / "b"),
+        ],
+        capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
+    full = json.loads((tmp_path / "b" / "bench.json").read_text())["fig2"]["full"]
+    assert full["runs"] == [100] and np.isclose(full["hours"], 3300.0 / 3600)
+    row = next(line for line in out.read_text().splitlines() if "Figure 2 at 100 runs" in line)
+    assert "0.92 h (measured" in row and row.endswith("| yes |")

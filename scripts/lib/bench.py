@@ -10,7 +10,8 @@ Prints every number and writes ``BENCHMARKS.md``. Sections (``--only`` picks som
   env <-> agent steps per second over DDS on loopback;
 - ``fig2``: the time of Figure 2 (six curves): 10 runs per curve on all cores (the quick
   version itself), extrapolated to 100 runs (``--fig2-from`` reads an existing
-  ``scripts/experiment`` output instead of measuring);
+  ``scripts/experiment`` output instead of measuring; ``--fig2-full`` reports the wall time of
+  a whole measured Figure 2);
 - ``memory``: peak memory of a plan against the number of stored trajectories (100 -> 2000);
 - ``memory_oneshot``: the same when every trajectory enters the model in one relearn;
 - ``peer``: our learner on PSRToolbox's gridworld next to PSRToolbox's own numbers;
@@ -550,6 +551,8 @@ def bench_fig2(args) -> dict:
             out["committed_gw47_seconds_per_run"] = mix
             out["committed_gw47_runs"] = curves[0]["runs"]
             out["parallel_hours_100_committed_mix"] = 100 * sum(with_mix.values()) / cores / 3600
+    if args.fig2_full:
+        out["full"] = _fig2_full(args.fig2_full)
     for key, v in per_run.items():
         say(f"[fig2] {key:24s} {v:6.1f} s per run ({measured[key]} runs)")
     say(
@@ -557,6 +560,31 @@ def bench_fig2(args) -> dict:
         f"{out['parallel_hours_100']:.1f} h on {cores} cores; 10 runs: "
         f"{out['parallel_minutes_10']:.0f} min on {cores} cores; the runs measured took "
         f"{out['measured_minutes']:.1f} min with {jobs} job(s)"
+    )
+    return out
+
+
+def _fig2_full(folders: list[Path]) -> dict:
+    """The wall time of a whole measured Figure 2: one experiment folder per world.
+
+    Each folder is a ``scripts/experiment`` output of all its world's curves (``fig2c``:
+    GW-25, ``fig2d``: GW-47), run in one go: ``spec.json``'s ``seconds`` is its wall time.
+    """
+    worlds, total, runs = {}, 0.0, set()
+    for folder in folders:
+        spec = json.loads((folder / "spec.json").read_text())
+        summary = json.loads((folder / "summary.json").read_text())
+        seconds = float(spec["seconds"])
+        worlds[summary["world"]] = {"folder": str(folder), "seconds": seconds}
+        total += seconds
+        runs.update(int(c["runs"]) for c in summary["curves"])
+    if set(worlds) != {"gw25", "gw47"}:
+        raise ValueError(f"--fig2-full needs a GW-25 and a GW-47 folder, got {sorted(worlds)}")
+    out = {"worlds": worlds, "hours": total / 3600, "runs": sorted(runs)}
+    say(
+        f"[fig2] measured Figure 2 ({'/'.join(map(str, out['runs']))} runs per curve): "
+        + ", ".join(f"{w} {v['seconds'] / 60:.1f} min" for w, v in worlds.items())
+        + f" = {out['hours']:.2f} h"
     )
     return out
 
@@ -818,11 +846,16 @@ def write_markdown(path: Path, res: dict, args) -> None:
         )
     if "fig2" in res:
         g = res["fig2"]
-        hours = g.get("parallel_hours_100_committed_mix", g["parallel_hours_100"])
-        how = "GW-47 at its committed 100 runs' mix" if "committed_gw47_runs" in g else "runs 0–9"
+        full = g.get("full")
+        if full and full["runs"] == [100]:
+            hours, how = full["hours"], "measured: the whole figure, run in one go"
+        else:
+            hours = g.get("parallel_hours_100_committed_mix", g["parallel_hours_100"])
+            basis = "GW-47 at its committed 100 runs' mix"
+            how = "extrapolated; " + (basis if "committed_gw47_runs" in g else "runs 0–9")
         L.append(
             f"| Figure 2 at 100 runs (6 curves), {g['cores']} cores | ≤ 1 h | "
-            f"{hours:.2f} h (extrapolated; {how}) | {'yes' if hours <= 1 else 'no'} |"
+            f"{hours:.2f} h ({how}) | {'yes' if hours <= 1 else 'no'} |"
         )
         direct = g.get("measured_runs") == 10 and g.get("jobs") == g["cores"]
         minutes = g["measured_minutes"] if direct else g["parallel_minutes_10"]
@@ -1005,6 +1038,19 @@ def write_markdown(path: Path, res: dict, args) -> None:
             f"a time) took {_fmt(g.get('measured_minutes'), '.1f')} min of wall time.",
             "",
         ]
+        if g.get("full"):
+            full = g["full"]
+            L += [
+                f"The whole Figure 2 at {'/'.join(map(str, full['runs']))} runs per curve, "
+                "measured: "
+                + ", ".join(
+                    f"{w} (`{v['folder']}`) {v['seconds'] / 60:.1f} min"
+                    for w, v in full["worlds"].items()
+                )
+                + f", **{full['hours']:.2f} h** in all, each world's curves run in one "
+                "`scripts/experiment --jobs 2` call (its `spec.json` carries the wall time).",
+                "",
+            ]
         if "parallel_hours_100_committed_mix" in g:
             mix = g["committed_gw47_seconds_per_run"]
             L += [
@@ -1177,6 +1223,14 @@ def parse_args(argv):
         type=Path,
         help="read seconds per run from scripts/experiment outputs "
         "DIR/fig2-gw25 and DIR/fig2-gw47 instead of measuring",
+    )
+    p.add_argument(
+        "--fig2-full",
+        type=Path,
+        nargs=2,
+        metavar=("GW25_DIR", "GW47_DIR"),
+        help="also report the wall time of a whole measured Figure 2: the scripts/experiment "
+        "outputs of all GW-25 curves (fig2c) and all GW-47 curves (fig2d)",
     )
     p.add_argument(
         "--fig2-jobs",

@@ -1048,7 +1048,7 @@ def write_markdown(path: Path, res: dict, args) -> None:
                     for w, v in full["worlds"].items()
                 )
                 + f", **{full['hours']:.2f} h** in all, each world's curves run in one "
-                "`scripts/experiment --jobs 2` call (its `spec.json` carries the wall time).",
+                "`scripts/experiment` call (its `spec.json` carries the wall time).",
                 "",
             ]
         if "parallel_hours_100_committed_mix" in g:

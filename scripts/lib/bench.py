@@ -254,10 +254,12 @@ def bench_brand(args) -> dict:
     refined = []
     for n_it in args.brand_refine:
         t_rf, _, _, pb_rf, _ = _brand_stream(batches, pomdp, 5, last, 0, refine=n_it)
+        seconds = float(np.median(pb_rf["brand"]))
         refined.append(
             {
                 "iterations": n_it,
-                "seconds": float(np.median(pb_rf["brand"])),
+                "seconds": seconds,
+                "ratio": best / seconds,
                 "angle": angle_of(t_rf),
             }
         )
@@ -307,7 +309,7 @@ def bench_brand(args) -> dict:
     for e in refined:
         say(
             f"[brand] Brand + {e['iterations']} subspace iteration(s) on P_TH: "
-            f"{e['seconds'] * 1e3:.2f} ms per batch ({best / e['seconds']:.1f}x), angle "
+            f"{e['seconds'] * 1e3:.2f} ms per batch ({e['ratio']:.1f}x), angle "
             f"{e['angle']:.2e} rad"
         )
     return out
@@ -959,7 +961,6 @@ def write_markdown(path: Path, res: dict, args) -> None:
         ]
         L.append("")
         if b.get("refined"):
-            best = min(v for v in (b["svds_seconds"], b["dense_seconds"]) if v)
             L += [
                 "An online update can also be made exact to a tolerance: after each Brand "
                 "update, build P_TH from the statistics (they are kept anyway) and run a few "
@@ -973,7 +974,7 @@ def write_markdown(path: Path, res: dict, args) -> None:
             ]
             L += [
                 f"| {e['iterations']} | {e['seconds'] * 1e3:.2f} | "
-                f"{best / e['seconds']:.1f}× | {e['angle']:.2e} |"
+                f"{e['ratio']:.1f}× | {e['angle']:.2e} |"
                 for e in b["refined"]
             ]
             L.append("")

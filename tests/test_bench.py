@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from rosutil import ROOT
 
 
@@ -18,7 +19,7 @@ def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
             "--only", "split", "fqi", "brand", "memory", "memory_oneshot",
             "--fqi-trajectories", "110", "--fqi-repeats", "2", "--fqi-episodes", "20",
             "--split-budget", "120", "--brand-trajectories", "150", "--brand-extra", "10",
-            "--brand-refine", "3",
+            "--brand-refine", "3", "--brand-warm", "1", "3",
             "--memory-sizes", "110", "--memory-oneshot-sizes", "110",
             "--out", str(out), "--out-dir", str(tmp_path / "runs"),
         ],
@@ -39,8 +40,13 @@ def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
     # Subspace iterations against P_TH after each update remove most of the truncation error.
     (refined,) = brand["refined"]
     assert refined["iterations"] == 3 and refined["angle"] < brand["angle"] / 10
+    # So do they from the previous batch's factors alone, the more of them the closer.
+    one, three = brand["warm"]
+    assert (one["iterations"], three["iterations"]) == (1, 3)
+    assert three["angle"] < one["angle"] / 10 and three["angle"] < brand["angle"] / 10
     text = out.read_text()
     assert "Brand update" in text and "Wedin's theorem" in text
+    assert "| subspace iterations from the previous factors, no Brand |" in text
     assert [row["trajectories"] for row in res["memory_oneshot"]["rows"]] == [110]
 
 
@@ -84,3 +90,28 @@ def test_fig2_reports_a_whole_measured_figure(tmp_path):
     assert full["runs"] == [100] and np.isclose(full["hours"], 3300.0 / 3600)
     row = next(line for line in out.read_text().splitlines() if "Figure 2 at 100 runs" in line)
     assert "0.92 h (measured" in row and row.endswith("| yes |")
+
+
+@pytest.mark.ros
+def test_bench_times_the_ros_run_and_its_replay_on_the_same_trajectories(tmp_path):
+    # Two runs through the nodes of one seed learn the same trajectories (lockstep learning,
+    # seeded nodes), so the fastest of each side is a ratio on the same data.
+    out = tmp_path / "BENCH.md"
+    r = subprocess.run(
+        [
+            sys.executable, str(ROOT / "scripts" / "lib" / "bench.py"), "--only", "ros",
+            "--ros-budget", "40", "--ros-repeats", "2",
+            "--out", str(out), "--out-dir", str(tmp_path / "runs"),
+        ],
+        capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
+    ros = json.loads((tmp_path / "runs" / "bench.json").read_text())["ros"]
+    assert ros["repeats"] == 2 and ros["repeats_identical"]
+    assert ros["ros_seconds"] == min(ros["ros_seconds_all"])
+    assert ros["same_data_seconds"] == min(ros["same_data_seconds_all"])
+    assert ros["ratio"] == ros["ros_seconds"] / ros["same_data_seconds"]
+    assert ros["steps_per_second"] > 0 and ros["steps_per_second_no_recording"] > 0
+    text = out.read_text()
+    assert "Each side is the fastest of 2 runs" in text
+    assert "all of them learned the same trajectories" in text

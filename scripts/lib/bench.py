@@ -21,6 +21,7 @@ Prints every number and writes ``BENCHMARKS.md``. Sections (``--only`` picks som
 from __future__ import annotations
 
 import argparse
+import hashlib
 import itertools
 import json
 import multiprocessing as mp
@@ -95,16 +96,21 @@ def bench_fqi(args) -> dict:
     runs = {key: {"times": [], "succ": [], "iters": []} for key in variants}
     for rep in range(args.fqi_repeats):
         for key, (mode, grow) in variants.items():
-            fqi = FittedQIteration(
-                pomdp.n_actions,
-                n_iterations=100,
-                mode=mode,
-                grow_iterations=grow,
-                random_state=args.seed + rep,
-            )
-            t0 = time.perf_counter()
-            fqi.fit(*data)
-            runs[key]["times"].append(time.perf_counter() - t0)
+            # A fit is deterministic given its seed: timed `fqi_timings` times, it counts its
+            # fastest (the machine's load only ever adds time).
+            times = []
+            for _ in range(max(1, args.fqi_timings)):
+                fqi = FittedQIteration(
+                    pomdp.n_actions,
+                    n_iterations=100,
+                    mode=mode,
+                    grow_iterations=grow,
+                    random_state=args.seed + rep,
+                )
+                t0 = time.perf_counter()
+                fqi.fit(*data)
+                times.append(time.perf_counter() - t0)
+            runs[key]["times"].append(min(times))
             runs[key]["iters"].append(fqi.n_iter_)
             runs[key]["succ"].append(
                 evaluate(pomdp, lr.model_, fqi.export(), args.fqi_episodes, seed=10_000 + rep)
@@ -135,32 +141,63 @@ def bench_fqi(args) -> dict:
 
 
 # -------------------------------------------------------------------------------------- brand
+def _orth(Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Thin QR ``Y = Q R`` of a tall ``Y`` (CholeskyQR2; Householder if that fails).
+
+    Two Cholesky-QR passes cost two small Gram products and triangular solves instead of a
+    Householder QR; they are accurate while ``Y`` is far from rank deficient, and a failed
+    Cholesky factorisation falls back to the Householder QR.
+    """
+    import scipy.linalg as la
+
+    try:
+        Q, R = Y, np.eye(Y.shape[1])
+        for _ in range(2):
+            L = la.cholesky(Q.T @ Q, lower=True, check_finite=False)
+            inverse = la.solve_triangular(L, np.eye(L.shape[0]), lower=True, check_finite=False)
+            Q = Q @ inverse.T
+            R = L.T @ R
+    except la.LinAlgError:
+        Q, R = la.qr(Y, mode="economic", check_finite=False)
+    return Q, R
+
+
 def _subspace_iterations(svd, P, n: int) -> None:
     """Refine the factors by ``n`` block subspace iterations against ``P`` (Rayleigh-Ritz).
 
-    Each iteration is ``U = orth(P V)``, ``V R = qr(Pᵀ U)``, then the SVD of the small ``Rᵀ``
-    rotates both; the error in the rank-3 subspace shrinks by about ``(σ_{r+1}/σ_3)²`` per
-    iteration, ``r`` the working rank.
+    Each iteration is ``U = orth(P V)``, ``V R = qr(Pᵀ U)``; then the SVD of the small
+    ``Rᵀ = Uᵀ P V`` rotates both. The error in the rank-3 subspace shrinks by about
+    ``(σ_{r+1}/σ_3)²`` per iteration, ``r`` the working rank.
     """
     import scipy.linalg as la
 
     V = svd.V
+    PT = P.T.tocsc()  # Pᵀ U as a column-major product, like P V
     for _ in range(n):
-        Qu, _ = la.qr(P @ V, mode="economic", check_finite=False)
-        Qv, R = la.qr(P.T @ Qu, mode="economic", check_finite=False)
-        a, s, bt = la.svd(R.T, check_finite=False)
-        V = Qv @ bt.T
-    svd.U, svd.S, svd.V = Qu @ a, s, V
+        U, _ = _orth(P @ V)
+        V, R = _orth(PT @ U)
+    a, s, bt = la.svd(R.T, check_finite=False)
+    svd.U, svd.S, svd.V = U @ a, s, V @ bt.T
 
 
 def _brand_stream(
-    batches, pomdp, extra_rank: int, recompute_last: int, dense_limit: int, refine: int = 0
+    batches,
+    pomdp,
+    extra_rank: int,
+    recompute_last: int,
+    dense_limit: int,
+    refine: int = 0,
+    brand: bool = True,
+    repeats: int = 3,
 ):
     """Feed the batches to an OnlineTPSR, timing its Brand update and a fresh SVD of P_TH.
 
     ``refine``: after each Brand update, also build P_TH from the statistics and run this many
     subspace iterations against it (timed with the update): an online scheme that is exact
-    to a tolerance instead of carrying the truncation error.
+    to a tolerance instead of carrying the truncation error. ``brand=False`` (with
+    ``refine``): no Brand update after the first batch, only the iterations, started from
+    the previous batch's factors (new histories' rows zero). Each of the last
+    ``recompute_last`` batches times its update and the recompute ``repeats`` times.
     """
     import scipy.sparse.linalg as spla
 
@@ -171,34 +208,48 @@ def _brand_stream(
     tpsr._initialise()
     r = tpsr.rank + tpsr.extra_rank
     totals = {"brand": 0.0, "stats": 0.0}
-    per_batch = {"brand": [], "svds": [], "dense": []}
+    per_batch = {"brand": [], "svds": [], "dense": [], "columns": []}
     ref = {}
     for i, batch in enumerate(batches):
         svd = tpsr.svd_
+        timed = i >= len(batches) - recompute_last
         t0 = time.perf_counter()
         with limit_blas_threads(1):
             change = tpsr.statistics_.add(batch)
             t1 = time.perf_counter()
             svd.add_rows(change.n_new_tests)
             svd.add_columns(change.n_new_histories)
-            svd.update_columns(change.columns, change.delta())
-            if refine:
-                _subspace_iterations(svd, tpsr.statistics_.p_th(), refine)
-            t2 = time.perf_counter()
+            # A timed batch's update runs `repeats` times from the same factors (the update
+            # replaces them, it never writes into them) and counts its fastest run: the
+            # times are a few ms, and one run's can be off by a third on a shared machine.
+            saved = (svd.U, svd.S, svd.V, svd.n_updates)
+            times = []
+            for _ in range(repeats if timed else 1):
+                svd.U, svd.S, svd.V, svd.n_updates = saved
+                t2 = time.perf_counter()
+                if brand or i == 0:
+                    svd.update_columns(change.columns, change.delta())
+                if refine:
+                    _subspace_iterations(svd, tpsr.statistics_.p_th(), refine)
+                times.append(time.perf_counter() - t2)
             tpsr._build_model()
         totals["stats"] += t1 - t0
-        totals["brand"] += t2 - t1
-        if i >= len(batches) - recompute_last:
-            per_batch["brand"].append(t2 - t1)
+        totals["brand"] += times[0]
+        if timed:
+            per_batch["brand"].append(min(times))
+            per_batch["columns"].append(change.columns.size)
             P = tpsr.statistics_.p_th().astype(np.float64)
             with limit_blas_threads(1):
-                t3 = time.perf_counter()
-                u, s, _ = spla.svds(P, k=min(r, min(P.shape) - 1), random_state=0)
-                t4 = time.perf_counter()
-                per_batch["svds"].append(t4 - t3)
+                times = []
+                for _ in range(repeats):
+                    t3 = time.perf_counter()
+                    u, s, _ = spla.svds(P, k=min(r, min(P.shape) - 1), random_state=0)
+                    times.append(time.perf_counter() - t3)
+                per_batch["svds"].append(min(times))
                 order = np.argsort(s)[::-1]
                 ref["svds"] = (u[:, order], s[order])
                 if P.shape[0] * P.shape[1] <= dense_limit:
+                    t4 = time.perf_counter()
                     u_d, s_d, _ = np.linalg.svd(P.toarray(), full_matrices=False)
                     per_batch["dense"].append(time.perf_counter() - t4)
                     ref["dense"] = (u_d, s_d)
@@ -263,10 +314,23 @@ def bench_brand(args) -> dict:
                 "angle": angle_of(t_rf),
             }
         )
+    warm = []
+    for n_it in args.brand_warm:
+        t_w, _, _, pb_w, _ = _brand_stream(batches, pomdp, 5, last, 0, refine=n_it, brand=False)
+        seconds = float(np.median(pb_w["brand"]))
+        warm.append(
+            {
+                "iterations": n_it,
+                "seconds": seconds,
+                "ratio": best / seconds,
+                "angle": angle_of(t_w),
+            }
+        )
     out = {
         "trajectories": n_total,
         "shape": list(P.shape),
         "nnz": int(P.nnz),
+        "columns": int(np.median(per_batch["columns"])),
         "brand_seconds": brand,
         "svds_seconds": svds,
         "dense_seconds": dense,
@@ -283,10 +347,12 @@ def bench_brand(args) -> dict:
         "last_batches": last,
         "extra": extra,
         "refined": refined,
+        "warm": warm,
     }
     say(f"[brand] P_TH {P.shape[0]}x{P.shape[1]} ({P.nnz} nonzeros) at {n_total} trajectories")
     say(
-        f"[brand] per batch (median of last {last}): Brand update {brand * 1e3:.2f} ms; "
+        f"[brand] per batch (median of last {last}, best of 3 each): Brand update "
+        f"{brand * 1e3:.2f} ms; "
         f"recompute svds(k=8) {svds * 1e3:.1f} ms"
         + (f", dense SVD {dense * 1e3:.1f} ms" if dense is not None else "")
     )
@@ -312,6 +378,12 @@ def bench_brand(args) -> dict:
             f"{e['seconds'] * 1e3:.2f} ms per batch ({e['ratio']:.1f}x), angle "
             f"{e['angle']:.2e} rad"
         )
+    for e in warm:
+        say(
+            f"[brand] {e['iterations']} subspace iteration(s) on P_TH from the previous "
+            f"factors, no Brand: {e['seconds'] * 1e3:.2f} ms per batch ({e['ratio']:.1f}x), "
+            f"angle {e['angle']:.2e} rad"
+        )
     return out
 
 
@@ -331,24 +403,41 @@ def bench_ros(args) -> dict:
     say(f"[ros] adaptive gw25 run of {args.ros_budget} trajectories in-process ...")
     local = ex.execute_task(task)
     say(f"[ros] in-process: {local.seconds:.1f} s, success {local.points[-1][1]:.2f}")
-    say("[ros] the same run through the env and agent nodes ...")
-    ros = cli.ros_run(task, out_dir / "learn")
+    # Both sides are timed `ros_repeats` times and count their fastest run (a run's time
+    # swings by a third with the load of a shared machine, the DDS round trips most). The
+    # nodes seed themselves and learn in lockstep (sync_learning), so every repeat through
+    # ROS learns the same trajectories; each is replayed in-process from its own checkpoint.
+    repeats = max(1, int(args.ros_repeats))
+    ros_runs, replays = [], []
+    for rep in range(repeats):
+        say(f"[ros] the same run through the env and agent nodes ({rep + 1}/{repeats}) ...")
+        ros = cli.ros_run(task, out_dir / f"learn-{rep}")
+        startup = getattr(ros, "startup_seconds", 0.0)
+        say(
+            f"[ros] through ROS: {ros.seconds:.1f} s ({startup:.1f} s of it from launch to "
+            "the agent's first action), success "
+            f"{ros.points[-1][1] if ros.points else float('nan'):.2f}"
+        )
+        same = _replay_in_process(task, out_dir / f"learn-{rep}")
+        say(
+            f"[ros] the ROS run's own trajectories in-process (same batches, same FQI work): "
+            f"{same['seconds']:.1f} s, success {same['success']:.2f}"
+        )
+        ros_runs.append(ros)
+        replays.append(same)
+    identical = all(r["digest"] == replays[0]["digest"] for r in replays)
+    ros = min(ros_runs, key=lambda r: r.seconds)
     startup = getattr(ros, "startup_seconds", 0.0)
-    say(
-        f"[ros] through ROS: {ros.seconds:.1f} s ({startup:.1f} s of it from launch to the "
-        "agent's first action), success "
-        f"{ros.points[-1][1] if ros.points else float('nan'):.2f}"
-    )
-    same = _replay_in_process(task, out_dir / "learn")
-    say(
-        f"[ros] the ROS run's own trajectories in-process (same batches, same FQI work): "
-        f"{same['seconds']:.1f} s, success {same['success']:.2f}"
-    )
+    same = min(replays, key=lambda r: r["seconds"])
     rate = _dds_steps(args, out_dir / "steps", record=True)
     plain = _dds_steps(args, out_dir / "steps-off", record=False)
     rate.update({f"{k}_no_recording": v for k, v in plain.items()})
     out = {
         "budget": args.ros_budget,
+        "repeats": repeats,
+        "repeats_identical": identical,
+        "ros_seconds_all": [r.seconds for r in ros_runs],
+        "same_data_seconds_all": [r["seconds"] for r in replays],
         "in_process_seconds": local.seconds,
         "ros_seconds": ros.seconds,
         "same_data_seconds": same["seconds"],
@@ -402,7 +491,12 @@ def _replay_in_process(task, run_dir: Path) -> dict:
         learner.plan()
         if end % every == 0 or end == len(trajectories):
             success = evaluate(pomdp, learner.model_, learner.q_, n_eval, rng)
-    return {"seconds": time.perf_counter() - t0, "success": success}
+    seconds = time.perf_counter() - t0
+    digest = hashlib.sha256()
+    for t in trajectories:
+        digest.update(np.concatenate([t.actions, t.observations]).tobytes())
+        digest.update(t.rewards.tobytes())
+    return {"seconds": seconds, "success": success, "digest": digest.hexdigest()}
 
 
 def _dds_steps(args, run_dir: Path, record: bool) -> dict:
@@ -784,6 +878,33 @@ def _load_text(load: dict | None) -> str:
     return text
 
 
+def _repeats_text(r: dict) -> str:
+    """The sentence on how many times each side of the ROS ratio was timed."""
+    if r.get("repeats", 1) <= 1:
+        return ""
+    runs = ", ".join(f"{v:.1f}" for v in r["ros_seconds_all"])
+    replays = ", ".join(f"{v:.1f}" for v in r["same_data_seconds_all"])
+    same = (
+        "all of them learned the same trajectories"
+        if r["repeats_identical"]
+        else "they did not all learn the same trajectories (each was replayed from its own)"
+    )
+    return (
+        f"Each side is the fastest of {r['repeats']} runs (through ROS {runs} s; in-process "
+        f"replays {replays} s; {same}). "
+    )
+
+
+def _fastest_under(rows: list[dict]) -> str:
+    """How much faster than recomputing the fastest row under the target's 1e-6 rad is."""
+    meeting = [e["ratio"] for e in rows if e["angle"] < 1e-6]
+    if not meeting:
+        return "none of them reaches 1e-6 rad"
+    return (
+        f"the fastest of them under 1e-6 rad runs at {max(meeting):.1f}× the speed of recomputing"
+    )
+
+
 def _brand_angle_text(b: dict) -> str:
     """The paragraph on why the online factors' angle is what it is."""
     text = (
@@ -891,7 +1012,8 @@ def write_markdown(path: Path, res: dict, args) -> None:
             "tuples), filtered with that run's final TPSR; both FQIs: 100 iterations at most, "
             "25 trees, n_min 15, tol 1e-4, same seed; frozen grows trees for 10 iterations "
             "then refreshes leaf values. Success: greedy policy, "
-            f"{args.fqi_repeats} seeds x {args.fqi_episodes} episodes.",
+            f"{args.fqi_repeats} seeds x {args.fqi_episodes} episodes. Seconds: the median "
+            f"over the seeds of the fastest of {max(1, args.fqi_timings)} fits of each seed.",
             "",
             "| FQI | seconds per plan | iterations | success |",
             "|---|---|---|---|",
@@ -933,7 +1055,8 @@ def write_markdown(path: Path, res: dict, args) -> None:
             "",
             f"P_TH at {b['trajectories']} uniformly random GW-25 trajectories: "
             f"{b['shape'][0]} tests x {b['shape'][1]} histories, {b['nnz']} nonzeros. Per "
-            f"batch of 10 trajectories (median of the last {b['last_batches']} batches): "
+            f"batch of 10 trajectories (median over the last {b['last_batches']} batches of the "
+            "fastest of 3 runs of each update, and of each recompute, from the same state): "
             f"Brand update {b['brand_seconds'] * 1e3:.2f} ms; recompute with ARPACK "
             f"`svds` (k = 8) {b['svds_seconds'] * 1e3:.1f} ms"
             + (
@@ -965,8 +1088,8 @@ def write_markdown(path: Path, res: dict, args) -> None:
                 "An online update can also be made exact to a tolerance: after each Brand "
                 "update, build P_TH from the statistics (they are kept anyway) and run a few "
                 "block subspace iterations against it from the updated factors (Rayleigh-Ritz; "
-                "the error shrinks by about (σ9/σ3)² per iteration at working rank 8). That "
-                "meets the angle, but it is then no longer faster than recomputing:",
+                "the error shrinks by about (σ9/σ3)² per iteration at working rank 8); "
+                f"{_fastest_under(b['refined'])}:",
                 "",
                 "| Brand + subspace iterations on P_TH | ms per batch | recompute / it | "
                 "angle (rad) |",
@@ -976,6 +1099,28 @@ def write_markdown(path: Path, res: dict, args) -> None:
                 f"| {e['iterations']} | {e['seconds'] * 1e3:.2f} | "
                 f"{e['ratio']:.1f}× | {e['angle']:.2e} |"
                 for e in b["refined"]
+            ]
+            L.append("")
+        if b.get("warm"):
+            L += [
+                "Dropping Brand altogether, the cheapest exact-to-a-tolerance online scheme "
+                "measured here: the same iterations started from the previous batch's factors "
+                "alone (new histories' rows zero; Brand only for the first batch). Every batch "
+                "still assembles P_TH and multiplies by it and by its transpose in every "
+                f"iteration; {_fastest_under(b['warm'])}. For scale: Brand's own truncated "
+                f"update above takes {b['brand_seconds'] * 1e3:.2f} ms: its small dense "
+                f"factorisations grow with the {b['columns']} columns a batch changes (the "
+                "short histories that every trajectory passes through), so a few exact "
+                "iterations cost about what it costs:",
+                "",
+                "| subspace iterations from the previous factors, no Brand | ms per batch | "
+                "recompute / it | angle (rad) |",
+                "|---|---|---|---|",
+            ]
+            L += [
+                f"| {e['iterations']} | {e['seconds'] * 1e3:.2f} | "
+                f"{e['ratio']:.1f}× | {e['angle']:.2e} |"
+                for e in b["warm"]
             ]
             L.append("")
     if "ros" in res:
@@ -998,7 +1143,8 @@ def write_markdown(path: Path, res: dict, args) -> None:
             f"{r['local_success']:.2f}; ratio {_fmt(r.get('ratio_independent'))}×): the nodes "
             "draw their random numbers differently, so it learns from other trajectories "
             "and does a different amount of FQI work; the ratio is taken on the same data. "
-            "What the nodes add "
+            + _repeats_text(r)
+            + "What the nodes add "
             f"({r['ros_seconds'] - r.get('same_data_seconds', r['ros_seconds']):.1f} s) is "
             "their start-up and the lockstep DDS round trips of every training and "
             "evaluation step (at about the rate below, plus the decision; every step goes "
@@ -1178,6 +1324,12 @@ def parse_args(argv):
     )
     p.add_argument("--fqi-trajectories", type=int, default=300)
     p.add_argument("--fqi-repeats", type=int, default=3)
+    p.add_argument(
+        "--fqi-timings",
+        type=int,
+        default=2,
+        help="fit each FQI variant and seed this many times and count the fastest",
+    )
     p.add_argument("--fqi-episodes", type=int, default=500)
     p.add_argument("--brand-trajectories", type=int, default=600)
     p.add_argument(
@@ -1201,10 +1353,25 @@ def parse_args(argv):
         help="also measure Brand followed by this many subspace iterations against P_TH",
     )
     p.add_argument(
+        "--brand-warm",
+        type=int,
+        nargs="*",
+        default=[2, 3, 4],
+        help="also measure this many subspace iterations against P_TH from the previous "
+        "factors, without Brand",
+    )
+    p.add_argument(
         "--brand-dense-limit",
         type=int,
         default=4_000_000,
         help="also time a dense SVD when P_TH has at most this many entries",
+    )
+    p.add_argument(
+        "--ros-repeats",
+        type=int,
+        default=2,
+        help="time the run through ROS and its in-process replay this many times each and "
+        "count the fastest of each",
     )
     p.add_argument(
         "--ros-budget",

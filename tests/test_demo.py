@@ -8,6 +8,9 @@ import subprocess
 import pytest
 from rosutil import ROOT
 
+from gdpsr_env.oracle import random_value
+from gdpsr_env.worlds import load_world
+
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
@@ -41,6 +44,9 @@ def test_demo_runs_end_to_end(tmp_path):
     assert summary["final"]["episodes"] == 10
     assert 0.0 <= summary["final"]["success"] <= 1.0
     assert summary["oracle"]["pomdp"] <= summary["oracle"]["mdp"]
+    # The random baseline is the exact value, not a sample of it.
+    assert summary["oracle"]["random"] == random_value(load_world("gw25"))
+    assert "uniform random (exact)" in r.stdout
     assert [c["trajectories"] for c in summary["curve"]] == sorted(
         c["trajectories"] for c in summary["curve"]
     )

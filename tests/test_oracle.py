@@ -11,6 +11,7 @@ from gdpsr_env.oracle import (
     pomdp_value,
     qmdp_policy,
     random_policy,
+    random_value,
     wilson_interval,
 )
 from gdpsr_env.pomdp import Simulator
@@ -180,3 +181,36 @@ def test_wilson_interval_by_hand():
     assert (low + high) / 2 == pytest.approx(0.5)
     with pytest.raises(ValueError):
         wilson_interval(0, 0)
+
+
+def open_loop_value(pomdp, actions):
+    """Expected return of a fixed action sequence (what a policy blind to observations does)."""
+    b, total = pomdp.start.astype(float), 0.0
+    for a in actions:
+        total += float(b @ pomdp.expected_reward[a])
+        b = (b @ pomdp.T[a]) * ~pomdp.terminal  # no reward after entering a terminal state
+    return total
+
+
+@pytest.mark.parametrize("name", ["gw25", "tiger"])
+def test_random_value_averages_every_action_sequence(name):
+    # A uniform random policy draws each of the |A|^H action sequences with equal probability
+    # whatever it observes, so its value is their mean open-loop value.
+    import itertools
+
+    p = load_world(name)
+    for horizon in (1, 2, 4):
+        seqs = itertools.product(range(p.n_actions), repeat=horizon)
+        expected = np.mean([open_loop_value(p, seq) for seq in seqs])
+        assert random_value(p, horizon) == pytest.approx(expected, rel=1e-12, abs=1e-15)
+    # Tiger by hand, one step: listen -1, each door 0.5 * 10 + 0.5 * -100.
+    if name == "tiger":
+        assert random_value(p, 1) == pytest.approx((-1 - 45 - 45) / 3)
+
+
+def test_random_value_is_what_sampling_estimates_on_gw25():
+    p = load_world("gw25")
+    exact = random_value(p)
+    assert 0.0 < exact < 0.05
+    sampled = evaluate_policy(p, random_policy(4, seed=0), 4000, seed=1)
+    assert sampled.ci_low <= exact <= sampled.ci_high

@@ -186,22 +186,6 @@ def progress_line(t0: float, s, budget: int) -> str:
     )
 
 
-def oracle_values(world: str, seed: int) -> dict[str, float]:
-    """MDP bound, POMDP optimum and uniform-random success of ``world`` (in-process)."""
-    from gdpsr_env.oracle import evaluate_policy, mdp_success, pomdp_value, random_policy
-    from gdpsr_env.worlds import load_world
-
-    pomdp = load_world(world)
-    opt = pomdp_value(pomdp)
-    rnd = evaluate_policy(pomdp, random_policy(pomdp.n_actions, seed), 2000, seed=seed)
-    return {
-        "mdp": float(mdp_success(pomdp).value),
-        "pomdp": float(opt),
-        "pomdp_exact": bool(opt.exact),
-        "random": float(rnd.success_rate),
-    }
-
-
 def main(argv: list[str] | None = None) -> int:
     """Run the main job; return 0 on success."""
     args = parse_args(argv)
@@ -268,7 +252,9 @@ def main(argv: list[str] | None = None) -> int:
                 return 1
             time.sleep(0.2)
         r = watcher.result
-        oracle = oracle_values(args.world, args.seed)
+        from gdpsr_agent.experiment import oracle_values
+
+        oracle = oracle_values(args.world, random=True)
         final = (args.budget, r.success_rate) if r is not None else None
         title = f"{args.world}: {args.mode}, epsilon {args.epsilon}, seed {args.seed}"
         from gdpsr_agent.plots import plot_learning_curve
@@ -304,7 +290,7 @@ def main(argv: list[str] | None = None) -> int:
         exact = "exact" if oracle["pomdp_exact"] else "point-based bound"
         print(f"{'POMDP optimum (' + exact + ')':28s} {oracle['pomdp']:8.3f}")
         print(f"{'MDP optimum (fully obs.)':28s} {oracle['mdp']:8.3f}")
-        print(f"{'uniform random policy':28s} {oracle['random']:8.3f}")
+        print(f"{'uniform random (exact)':28s} {oracle['random']:8.3f}")
         print(
             f"\nlearned in {learn_seconds:.1f} s; learning curve: "
             f"{run_dir / 'learning_curve.png'}; summary: {run_dir / 'summary.json'}"

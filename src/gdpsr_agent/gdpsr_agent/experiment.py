@@ -463,9 +463,13 @@ def summarise(runs: Iterable[RunResult], curves: Sequence | None = None) -> list
     return out
 
 
-def oracle_values(world: str, random_episodes: int = 0, seed: int = 0) -> dict:
-    """MDP bound and POMDP optimum of ``world`` (and uniform random success if asked)."""
-    from gdpsr_env.oracle import mdp_success, pomdp_value
+def oracle_values(world: str, random: bool = False) -> dict:
+    """MDP bound and POMDP optimum of ``world`` (and the uniform random policy's, if asked).
+
+    All exact but a POMDP optimum too large to search (``pomdp_exact`` false: a point-based
+    lower bound).
+    """
+    from gdpsr_env.oracle import mdp_success, pomdp_value, random_value
 
     pomdp = load_problem(world)
     opt = pomdp_value(pomdp)
@@ -474,13 +478,8 @@ def oracle_values(world: str, random_episodes: int = 0, seed: int = 0) -> dict:
         "pomdp": float(opt),
         "pomdp_exact": bool(opt.exact),
     }
-    if random_episodes:
-        from gdpsr_env.oracle import evaluate_policy, random_policy
-
-        rnd = evaluate_policy(
-            pomdp, random_policy(pomdp.n_actions, seed), random_episodes, seed=seed
-        )
-        out["random"] = float(rnd.success_rate)
+    if random:
+        out["random"] = random_value(pomdp)
     return out
 
 

@@ -6,6 +6,7 @@
 - :func:`pomdp_value`: the optimal finite-horizon value of the POMDP itself from its start
   distribution, by exact search over the reachable beliefs, or a point-based lower bound (PBVI
   backups over beliefs sampled from the start) when the beliefs exceed a cap.
+- :func:`random_value`: the exact value of the uniform random policy (the floor of the curves).
 - :func:`evaluate_policy`: Monte-Carlo evaluation of any history-based policy with a confidence
   interval; :func:`qmdp_policy` and :func:`random_policy` are baselines.
 
@@ -37,6 +38,7 @@ __all__ = [
     "pomdp_value",
     "qmdp_policy",
     "random_policy",
+    "random_value",
     "wilson_interval",
 ]
 
@@ -112,6 +114,26 @@ def mdp_success(pomdp: POMDP, horizon: int | None = None) -> MDPSolution:
     Q, V = mdp_values(pomdp, horizon)
     policy = Q.argmax(axis=2).astype(np.int64)
     return MDPSolution(float(pomdp.start @ V[0]), policy)
+
+
+def random_value(pomdp: POMDP, horizon: int | None = None, discount: float = 1.0) -> float:
+    """Expected return of the uniform random policy from the start distribution, exactly.
+
+    A uniform random policy ignores what it observes, so its value is that of the state chain
+    with the actions mixed uniformly, by finite-horizon policy evaluation: for a gridworld
+    (reward 1 on entering the terminal goal), the probability that random actions reach the
+    goal within ``horizon`` steps (default ``pomdp.max_steps``). The baseline line of every
+    learning curve; :func:`evaluate_policy` with :func:`random_policy` estimates the same
+    number by sampling.
+    """
+    H = _horizon(pomdp, horizon)
+    gamma = _discount(discount)
+    cont = (pomdp.T * (~pomdp.terminal)[None, None, :]).mean(axis=0)  # (S, S)
+    r = pomdp.expected_reward.mean(axis=0)  # (S,): expected reward of a random action
+    V = np.zeros(pomdp.n_states)
+    for _ in range(H):
+        V = r + gamma * (cont @ V)
+    return float(pomdp.start @ V)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -180,6 +180,10 @@ def _subspace_iterations(svd, P, n: int) -> None:
     svd.U, svd.S, svd.V = U @ a, s, V @ bt.T
 
 
+#: Timed runs of each Brand-section update and recompute, from the same state (fastest counts).
+BRAND_REPEATS = 3
+
+
 def _brand_stream(
     batches,
     pomdp,
@@ -188,7 +192,7 @@ def _brand_stream(
     dense_limit: int,
     refine: int = 0,
     brand: bool = True,
-    repeats: int = 3,
+    repeats: int = BRAND_REPEATS,
 ):
     """Feed the batches to an OnlineTPSR, timing its Brand update and a fresh SVD of P_TH.
 
@@ -302,35 +306,33 @@ def bench_brand(args) -> dict:
                 "angle": angle_of(t_er),
             }
         )
-    refined = []
-    for n_it in args.brand_refine:
-        t_rf, _, _, pb_rf, _ = _brand_stream(batches, pomdp, 5, last, 0, refine=n_it)
-        seconds = float(np.median(pb_rf["brand"]))
-        refined.append(
-            {
-                "iterations": n_it,
-                "seconds": seconds,
-                "ratio": best / seconds,
-                "angle": angle_of(t_rf),
-            }
-        )
-    warm = []
-    for n_it in args.brand_warm:
-        t_w, _, _, pb_w, _ = _brand_stream(batches, pomdp, 5, last, 0, refine=n_it, brand=False)
-        seconds = float(np.median(pb_w["brand"]))
-        warm.append(
-            {
-                "iterations": n_it,
-                "seconds": seconds,
-                "ratio": best / seconds,
-                "angle": angle_of(t_w),
-            }
-        )
+
+    def iterated(counts: list[int], brand: bool) -> list[dict]:
+        # Subspace iterations on P_TH after each batch, after Brand's update or instead of it.
+        rows = []
+        for n_it in counts:
+            t_it, _, _, pb_it, _ = _brand_stream(
+                batches, pomdp, 5, last, 0, refine=n_it, brand=brand
+            )
+            seconds = float(np.median(pb_it["brand"]))
+            rows.append(
+                {
+                    "iterations": n_it,
+                    "seconds": seconds,
+                    "ratio": best / seconds,
+                    "angle": angle_of(t_it),
+                }
+            )
+        return rows
+
+    refined = iterated(args.brand_refine, brand=True)
+    warm = iterated(args.brand_warm, brand=False)
     out = {
         "trajectories": n_total,
         "shape": list(P.shape),
         "nnz": int(P.nnz),
         "columns": int(np.median(per_batch["columns"])),
+        "repeats": BRAND_REPEATS,
         "brand_seconds": brand,
         "svds_seconds": svds,
         "dense_seconds": dense,
@@ -351,7 +353,7 @@ def bench_brand(args) -> dict:
     }
     say(f"[brand] P_TH {P.shape[0]}x{P.shape[1]} ({P.nnz} nonzeros) at {n_total} trajectories")
     say(
-        f"[brand] per batch (median of last {last}, best of 3 each): Brand update "
+        f"[brand] per batch (median of last {last}, best of {BRAND_REPEATS} each): Brand update "
         f"{brand * 1e3:.2f} ms; "
         f"recompute svds(k=8) {svds * 1e3:.1f} ms"
         + (f", dense SVD {dense * 1e3:.1f} ms" if dense is not None else "")
@@ -905,6 +907,16 @@ def _fastest_under(rows: list[dict]) -> str:
     )
 
 
+def _iterations_table(what: str, rows: list[dict]) -> list[str]:
+    """Markdown table of the subspace-iteration rows, then a blank line."""
+    head = [f"| {what} | ms per batch | recompute / it | angle (rad) |", "|---|---|---|---|"]
+    body = [
+        f"| {e['iterations']} | {e['seconds'] * 1e3:.2f} | {e['ratio']:.1f}× | {e['angle']:.2e} |"
+        for e in rows
+    ]
+    return [*head, *body, ""]
+
+
 def _brand_angle_text(b: dict) -> str:
     """The paragraph on why the online factors' angle is what it is."""
     text = (
@@ -1056,7 +1068,8 @@ def write_markdown(path: Path, res: dict, args) -> None:
             f"P_TH at {b['trajectories']} uniformly random GW-25 trajectories: "
             f"{b['shape'][0]} tests x {b['shape'][1]} histories, {b['nnz']} nonzeros. Per "
             f"batch of 10 trajectories (median over the last {b['last_batches']} batches of the "
-            "fastest of 3 runs of each update, and of each recompute, from the same state): "
+            f"fastest of {b.get('repeats', 1)} runs of each update, and of each recompute, "
+            "from the same state): "
             f"Brand update {b['brand_seconds'] * 1e3:.2f} ms; recompute with ARPACK "
             f"`svds` (k = 8) {b['svds_seconds'] * 1e3:.1f} ms"
             + (
@@ -1091,16 +1104,8 @@ def write_markdown(path: Path, res: dict, args) -> None:
                 "the error shrinks by about (σ9/σ3)² per iteration at working rank 8); "
                 f"{_fastest_under(b['refined'])}:",
                 "",
-                "| Brand + subspace iterations on P_TH | ms per batch | recompute / it | "
-                "angle (rad) |",
-                "|---|---|---|---|",
+                *_iterations_table("Brand + subspace iterations on P_TH", b["refined"]),
             ]
-            L += [
-                f"| {e['iterations']} | {e['seconds'] * 1e3:.2f} | "
-                f"{e['ratio']:.1f}× | {e['angle']:.2e} |"
-                for e in b["refined"]
-            ]
-            L.append("")
         if b.get("warm"):
             L += [
                 "Dropping Brand altogether, the cheapest exact-to-a-tolerance online scheme "
@@ -1113,16 +1118,10 @@ def write_markdown(path: Path, res: dict, args) -> None:
                 "short histories that every trajectory passes through), so a few exact "
                 "iterations cost about what it costs:",
                 "",
-                "| subspace iterations from the previous factors, no Brand | ms per batch | "
-                "recompute / it | angle (rad) |",
-                "|---|---|---|---|",
+                *_iterations_table(
+                    "subspace iterations from the previous factors, no Brand", b["warm"]
+                ),
             ]
-            L += [
-                f"| {e['iterations']} | {e['seconds'] * 1e3:.2f} | "
-                f"{e['ratio']:.1f}× | {e['angle']:.2e} |"
-                for e in b["warm"]
-            ]
-            L.append("")
     if "ros" in res:
         r = res["ros"]
         L += [

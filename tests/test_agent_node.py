@@ -169,18 +169,12 @@ def test_save_stop_start_load_resumes(nodes, ros_context, tmp_path):
         latest(box2, lambda s: s.n_trajectories > 0, 60, "the new agent acting")
         bad = client.call(LoadModel, "agent/load", LoadModel.Request(path=str(tmp_path / "no")))
         assert not bad.success and "missing" in bad.message
+        # `snaps` has been subscribed all along (matched with agent2 while it acted), so it
+        # gets every snapshot from here on: a subscription made after the load could match
+        # only after the resumed agent had already latched its next iteration.
+        n0 = len(snaps)
         ok = client.call(LoadModel, "agent/load", LoadModel.Request(path=str(tmp_path / "ck")))
         assert ok.success and ok.n_trajectories == 30, ok.message
-        snaps2 = client.collect(PolicySnapshot, itf.POLICY_TOPIC, itf.LATCHED_QOS)
-        after = snapshot_to_policy(
-            latest(snaps2, lambda m: m.iteration == before.iteration, 20, "reloaded policy")
-        )
-        rng = np.random.default_rng(1)
-        states = before.model.b1 + 0.05 * rng.standard_normal((40, 3))
-        q1 = q_values_flat(before.forest, states, 4)
-        q2 = q_values_flat(after.forest, states, 4)
-        assert np.array_equal(q1.argmax(1), q2.argmax(1)) and np.array_equal(q1, q2)
-        assert np.array_equal(before.model.B, after.model.B)
         # (agent2 may have finished its own 50 before the load: wait for the resumed ones)
         final = latest(
             box2,
@@ -188,6 +182,17 @@ def test_save_stop_start_load_resumes(nodes, ros_context, tmp_path):
             120,
             f"resumed budget\n{nodes.log_of(agent2)}",
         )
+        # The reload is the last snapshot at the saved iteration: agent2's own ones came
+        # before it, the resumed ones after it count up from there.
+        reloaded = [m for m in snaps[n0:] if m.iteration == before.iteration]
+        assert reloaded, [m.iteration for m in snaps[n0:]]
+        after = snapshot_to_policy(reloaded[-1])
+        rng = np.random.default_rng(1)
+        states = before.model.b1 + 0.05 * rng.standard_normal((40, 3))
+        q1 = q_values_flat(before.forest, states, 4)
+        q2 = q_values_flat(after.forest, states, 4)
+        assert np.array_equal(q1.argmax(1), q2.argmax(1)) and np.array_equal(q1, q2)
+        assert np.array_equal(before.model.B, after.model.B)
         assert final.n_trajectories == 50 and final.iteration > before.iteration, nodes.log_of(
             agent2
         )

@@ -551,14 +551,18 @@ class AgentNode(EpisodeNode):
 
         Returns whether a batch was due (and learned).
         """
-        with self._lock:
-            if self.session is None or self.halted:
-                return False
-            due = self.session.next_batch()
-        if due is None:
-            return False
-        batch, plan = due
+        # The learning lock is held from taking the batch to installing its result (the
+        # session lock inside it, as in save and load): a load in between would otherwise give
+        # the loaded learner a batch its trajectories do not hold, or be followed by the policy
+        # of the learner it replaced.
         with self._learn_lock:
+            with self._lock:
+                if self.session is None or self.halted:
+                    return False
+                due = self.session.next_batch()
+            if due is None:
+                return False
+            batch, plan = due
             learner = self.learner
             learner.partial_fit(batch, plan=plan)
             policy = None
@@ -566,22 +570,22 @@ class AgentNode(EpisodeNode):
                 policy = InstalledPolicy(
                     learner.model_, learner.q_, learner.n_plans_, learner.n_trajectories_
                 )
-        with self._lock:
-            self.session.learned(policy)
-            if policy is not None:
-                self._faults_total += self._iteration_faults(learner)
-                self._publish_policy(policy)
-                t = learner.timings_
-                self.get_logger().info(
-                    f"iteration {policy.iteration}: {policy.n_trajectories} trajectories, "
-                    f"relearn {t['relearn']:.2f} s, replan {t['replan']:.2f} s, "
-                    f"FQI {learner.fqi_.n_iter_} iterations, "
-                    f"filter faults {self._iteration_faults(learner)} "
-                    f"(live {self.session.filter_faults})"
-                )
-            self._publish_status()
-            if self.session.episode is None:
-                self.kick()
+            with self._lock:
+                self.session.learned(policy)
+                if policy is not None:
+                    self._faults_total += self._iteration_faults(learner)
+                    self._publish_policy(policy)
+                    t = learner.timings_
+                    self.get_logger().info(
+                        f"iteration {policy.iteration}: {policy.n_trajectories} trajectories, "
+                        f"relearn {t['relearn']:.2f} s, replan {t['replan']:.2f} s, "
+                        f"FQI {learner.fqi_.n_iter_} iterations, "
+                        f"filter faults {self._iteration_faults(learner)} "
+                        f"(live {self.session.filter_faults})"
+                    )
+                self._publish_status()
+                if self.session.episode is None:
+                    self.kick()
         if policy is not None and self.p["checkpoint_dir"]:
             self._save(str(Path(self.p["checkpoint_dir"]) / "checkpoint"))
         return True

@@ -227,13 +227,15 @@ def test_bad_parameters_and_malformed_observations_are_refused(nodes, ros_contex
         for _ in range(20):
             pub.publish(Observation(episode_id=10**6, step=1, observation=3))
             pub.publish(Observation(episode_id=1, step=999, observation=-4))
+            pub.publish(b"\x00\x01\x00\x00" + bytes(9))  # not an Observation (cut short)
         s = latest(
             box,
-            lambda s: sum(s.rejected_counts) >= 40 and s.done,
+            lambda s: sum(s.rejected_counts) >= 60 and s.done,
             120,
             f"rejections counted and learning done\n{nodes.log_of(agent)}",
         )
         kinds = dict(zip(s.rejected_kinds, s.rejected_counts, strict=True))
+        assert kinds.pop("malformed") == 20
         assert sum(kinds.values()) >= 40 and set(kinds) <= {
             "unknown_episode",
             "wrong_step",
@@ -257,7 +259,6 @@ def test_a_completed_trajectory_wakes_the_learning_thread(monkeypatch):
     import rclpy
 
     from gdpsr_agent import agent_node as an
-    from gdpsr_msgs.msg import Observation
     from gdpsr_msgs.srv import DescribeEnv
 
     monkeypatch.setattr(an, "LEARN_POLL_SECONDS", 60.0)
@@ -277,7 +278,7 @@ def test_a_completed_trajectory_wakes_the_learning_thread(monkeypatch):
             assert first.completed is None and first.next is not None
             done = session.observe(d.episode_id, 2, first.next.action, 1, 1.0, True, False)
             assert done.completed is not None
-            node.on_result(done, Observation())
+            node.on_result(done, b"", 0)
         learned = lambda: getattr(node.learner, "n_trajectories_", 0) == 1  # noqa: E731
         wait_for(learned, 20, "the batch learned (before the idle poll's minute)")
     finally:

@@ -67,9 +67,10 @@ def test_env_node_serves_episodes_goal_changes_and_rejections(nodes, ros_context
         env.send(99, 1, N)  # unknown episode
         env.send(5, 4, N)  # wrong step
         env.send(4, 1, N)  # finished episode
-        st = env.status(lambda s: sum(s.rejected_counts) >= 4)
+        env.pub.publish(b"\x00\x01\x00\x00" + bytes(9))  # not an Action (CDR cut short)
+        st = env.status(lambda s: sum(s.rejected_counts) >= 5)
         counts = dict(zip(st.rejected_kinds, st.rejected_counts, strict=True))
-        assert counts == {"out_of_range": 1, "unknown_episode": 2, "wrong_step": 1}
+        assert counts == {"malformed": 1, "out_of_range": 1, "unknown_episode": 2, "wrong_step": 1}
         assert len(env.observations) == before
         # ...and the node keeps serving valid traffic.
         assert env.step(5, 1, N).episode_id == 5

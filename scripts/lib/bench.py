@@ -1146,8 +1146,12 @@ def write_markdown(path: Path, res: dict, args) -> None:
             + "What the nodes add "
             f"({r['ros_seconds'] - r.get('same_data_seconds', r['ros_seconds']):.1f} s) is "
             "their start-up and the lockstep DDS round trips of every training and "
-            "evaluation step (at about the rate below, plus the decision; every step goes "
-            "through both nodes' executors), which do not shrink when learning gets faster.",
+            "evaluation step (at about the rate below, plus the decision), which do not "
+            "shrink when learning gets faster. Each node takes its step messages in a thread "
+            "of its own, outside rclpy's executor, and packs and unpacks them as CDR bytes "
+            "(`gdpsr_env.ros.dedicated`, `gdpsr_env.ros.wire`): what a step costs is the "
+            "two publishes, the two takes and wake-ups, the env's simulator step and the "
+            "agent's decision (filter update, Q-values of one state, ε-greedy).",
             "",
             f"Env↔agent steps over DDS on loopback while the agent acts at random (regular "
             f"mode, no planning in the window): {r.get('steps_measured', 0)} steps in "

@@ -40,7 +40,7 @@ from gdpsr_agent.ros.snapshot import policy_to_snapshot
 from gdpsr_agent.session import AgentSession, InstalledPolicy, Observed
 from gdpsr_env.ros import interface as itf
 from gdpsr_env.ros.params import ParamSpec, declare_validated, in_range, one_of, run_node
-from gdpsr_msgs.msg import EnvStatus, LearningStatus, Observation, PolicySnapshot
+from gdpsr_msgs.msg import EnvStatus, LearningStatus, PolicySnapshot
 from gdpsr_msgs.srv import DescribeEnv, LoadModel, SaveModel
 
 #: Minimum seconds between two status publications caused by traffic (a held-back one
@@ -393,19 +393,19 @@ class AgentNode(EpisodeNode):
             f"{f', {len(missing)} written from the checkpoint' if missing else ''})"
         )
 
-    def on_sent(self, decision: Any, msg: Any) -> None:
-        """Keep the actions of a training episode for the recording."""
+    def on_sent(self, decision: Any, data: bytes, stamp_ns: int) -> None:
+        """Keep the actions of a training episode for the recording (as published)."""
         if self.recorder is None:
             return
         if decision.step == 1:
             self._recording = None if decision.evaluation else []
         if self._recording is not None:
-            self._recording.append((ACTION_TYPE, msg, self.get_clock().now().nanoseconds))
+            self._recording.append((ACTION_TYPE, data, stamp_ns))
 
-    def _record(self, msg: Observation, completed: bool) -> None:
+    def _record(self, data: bytes, stamp_ns: int, completed: bool) -> None:
         if self.recorder is None or self._recording is None:
             return
-        self._recording.append((OBSERVATION_TYPE, msg, self.get_clock().now().nanoseconds))
+        self._recording.append((OBSERVATION_TYPE, data, stamp_ns))
         if completed:
             messages, self._recording = self._recording, None
             try:
@@ -415,7 +415,8 @@ class AgentNode(EpisodeNode):
                 self.recorder = None
 
     def close(self) -> None:
-        """Stop learning and finish the recording (called by run_node at shutdown)."""
+        """Stop acting and learning, and finish the recording (called by run_node at shutdown)."""
+        self._observations.close()  # no step is taken after this
         self._stop_learning.set()
         self._learn_wake.set()
         if self._learner_thread.is_alive():  # a cycle in progress ends first (its checkpoint)
@@ -500,9 +501,9 @@ class AgentNode(EpisodeNode):
             self.get_logger().error(self.halted)
         self._publish_status()
 
-    def on_result(self, result: Observed, msg: Observation) -> None:
+    def on_result(self, result: Observed, data: bytes, stamp_ns: int) -> None:
         """Record, log evaluations and keep the status current."""
-        self._record(msg, result.completed is not None)
+        self._record(data, stamp_ns, result.completed is not None)
         if result.completed is not None:
             self._learn_wake.set()  # a batch may be due: with sync_learning, acting waits on it
         if result.evaluated is not None:

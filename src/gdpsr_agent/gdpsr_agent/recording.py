@@ -715,15 +715,16 @@ class BagWriter:
         time_ns: int | None = None,
         sequence: int = 0,
     ) -> None:
-        """Write one message (a ROS message object or a dict of its fields).
+        """Write one message: a ROS message object, a dict of its fields, or its CDR bytes.
 
-        It reaches the disk with the next :meth:`end_trajectory` (or :meth:`flush`).
+        Bytes (e.g. as published or taken, see :mod:`gdpsr_env.ros.wire`) are written as they
+        are. It reaches the disk with the next :meth:`write_trajectory` (or :meth:`flush`).
         """
         if self._closed:
             raise ValueError("the bag writer is closed")
         self.register(topic, msg_type)
         _, channel, _ = self._topics[topic]
-        data = self._schemas[msg_type][1](msg)
+        data = msg if isinstance(msg, bytes) else self._schemas[msg_type][1](msg)
         t = time.time_ns() if time_ns is None else int(time_ns)
         self._mcap.add_message(channel, t, data, t, sequence)
         self._counts[topic] = self._counts.get(topic, 0) + 1

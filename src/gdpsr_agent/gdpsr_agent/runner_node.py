@@ -22,7 +22,7 @@ from gdpsr_agent.session import AgentSession, InstalledPolicy, Observed
 from gdpsr_env.oracle import wilson_interval
 from gdpsr_env.ros import interface as itf
 from gdpsr_env.ros.params import ParamSpec, declare_validated, in_range, run_node
-from gdpsr_msgs.msg import EvaluationResult, Observation, PolicySnapshot
+from gdpsr_msgs.msg import EvaluationResult, PolicySnapshot
 from gdpsr_msgs.srv import DescribeEnv
 
 RESULT_TOPIC = "runner/result"
@@ -124,7 +124,7 @@ class PolicyRunnerNode(EpisodeNode):
         if self.policy is not None:
             self.session.install(self.policy)
 
-    def on_result(self, result: Observed, msg: Observation) -> None:
+    def on_result(self, result: Observed, data: bytes, stamp_ns: int) -> None:
         """Count the finished episode and publish the running success rate."""
         t = result.completed
         if t is None:

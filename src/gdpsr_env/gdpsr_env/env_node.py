@@ -21,6 +21,7 @@ import threading
 from collections import Counter
 from typing import Any
 
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
@@ -29,7 +30,8 @@ from visualization_msgs.msg import MarkerArray
 from gdpsr_env.gridworld import GridMap, load_map
 from gdpsr_env.pomdp import POMDP, Simulator
 from gdpsr_env.ros import interface as itf
-from gdpsr_env.ros import visuals
+from gdpsr_env.ros import visuals, wire
+from gdpsr_env.ros.dedicated import DedicatedSubscription
 from gdpsr_env.ros.params import ParamSpec, declare_validated, in_range, run_node
 from gdpsr_env.worlds import load_world, world_path
 from gdpsr_msgs.msg import Action, EnvStatus, Observation
@@ -123,12 +125,17 @@ class EnvNode(Node):
         self._status_pub = self.create_publisher(
             EnvStatus, itf.ENV_STATUS_TOPIC, itf.LATCHED_QOS, event_callbacks=itf.PUBLISHER_EVENTS
         )
-        self.create_subscription(
+        # Actions are taken in a thread of their own (the lockstep's hot path, see
+        # gdpsr_env.ros.dedicated); self._lock guards the state against the other callbacks.
+        self._actions = DedicatedSubscription(
+            self,
             Action,
             itf.ACTION_TOPIC,
-            self._on_action,
             itf.STEP_QOS,
+            self._on_action,
             event_callbacks=itf.SUBSCRIPTION_EVENTS,
+            raw=True,  # CDR bytes, unpacked by gdpsr_env.ros.wire (no message objects per step)
+            name="gdpsr-actions",
         )
         self.create_service(DescribeEnv, itf.DESCRIBE_SERVICE, self._on_describe)
         self.create_service(Reset, itf.RESET_SERVICE, self._on_reset)
@@ -142,6 +149,12 @@ class EnvNode(Node):
             f"{self._pomdp.n_actions} actions, {self._pomdp.n_observations} observations, "
             f"max_steps {self._pomdp.max_steps}; episode 1 waiting for its first action"
         )
+        self._actions.start()
+
+    def destroy_node(self) -> None:
+        """Stop the action thread, then destroy the node."""
+        self._actions.close()
+        super().destroy_node()
 
     # ---- world ---------------------------------------------------------------------------
     def _build_world(self, settings: dict[str, Any]) -> tuple[POMDP, GridMap | None]:
@@ -194,7 +207,13 @@ class EnvNode(Node):
             throttle_duration_sec=WARN_THROTTLE,
         )
 
-    def _on_action(self, msg: Action) -> None:
+    def _on_action(self, data: bytes) -> None:
+        try:
+            msg = wire.decode_action(data)
+        except ValueError as exc:
+            with self._lock:
+                self._reject("malformed", str(exc))
+            return
         with self._lock:
             if msg.episode_id != self._episode_id:
                 self._reject(
@@ -213,15 +232,11 @@ class EnvNode(Node):
             step_grid, true_state = self._episode_grid, self._sim.state
             self._step += 1
             self._executed += 1
-            out = Observation()
-            out.header.stamp = self.get_clock().now().to_msg()
-            out.episode_id = self._episode_id
-            out.step = self._step
-            out.action = msg.action
-            out.observation = int(obs)
-            out.reward = float(reward)
-            out.terminal = bool(terminal)
-            out.truncated = bool(truncated)
+            now = self.get_clock().now().nanoseconds
+            out = wire.encode_observation(
+                self._episode_id, self._step, msg.action, int(obs), float(reward),
+                bool(terminal), bool(truncated), now,
+            )  # fmt: skip
             if terminal or truncated:
                 self._completed += 1
                 self._succeeded += int(terminal and reward > 0)
@@ -230,7 +245,8 @@ class EnvNode(Node):
             restarted = terminal or truncated
         self._obs_pub.publish(out)
         if self._visual_pubs is not None:
-            self._publish_visuals(step_grid, true_state, out.header.stamp, restarted)
+            stamp = Time(sec=now // 1_000_000_000, nanosec=now % 1_000_000_000)
+            self._publish_visuals(step_grid, true_state, stamp, restarted)
 
     def _start_episode(self) -> None:
         self._sim.reset()
@@ -280,14 +296,14 @@ class EnvNode(Node):
                 pose_pub.publish(visuals.cell_pose(step_grid, int(true_state), stamp))
         if not restarted:
             return
-        with self._lock:
+        with self._lock:  # the action thread and the reset service both come here
             grid, goal, start_state = self._episode_grid, self._episode_goal, self._sim.state
+            key = (id(grid), goal)
+            changed, self._visual_key = key != self._visual_key, key
         if grid is None:
             return
         now = self.get_clock().now().to_msg()
-        key = (id(grid), goal)
-        if key != self._visual_key:
-            self._visual_key = key
+        if changed:
             map_pub.publish(visuals.occupancy_grid(grid, now))
             markers_pub.publish(visuals.start_goal_markers(grid, goal, now))
         if 0 <= start_state < grid.n_cells:

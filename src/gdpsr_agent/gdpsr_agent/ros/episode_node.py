@@ -15,11 +15,14 @@ import threading
 import time
 from typing import Any
 
+from builtin_interfaces.msg import Time
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 
 from gdpsr_agent.session import AgentSession, Decision, Observed
 from gdpsr_env.ros import interface as itf
+from gdpsr_env.ros import wire
+from gdpsr_env.ros.dedicated import DedicatedSubscription
 from gdpsr_msgs.msg import Action, FilterState, Observation
 from gdpsr_msgs.srv import DescribeEnv, Reset
 
@@ -33,8 +36,9 @@ CALL_TIMEOUT = 2.0
 class EpisodeNode(Node):
     """Base node: drives episodes in an env node through an :class:`AgentSession`.
 
-    The ``control`` callback group (observations, the watchdog timer, service responses) is
-    mutually exclusive; ``self._lock`` guards the session against other groups' callbacks.
+    The ``control`` callback group (the watchdog timer, service responses) is mutually
+    exclusive; observations arrive in their own thread (:class:`DedicatedSubscription`), and
+    ``self._lock`` guards the session against it and the other groups' callbacks.
     """
 
     def __init__(self, name: str) -> None:
@@ -61,13 +65,17 @@ class EpisodeNode(Node):
             itf.TELEMETRY_QOS,
             event_callbacks=itf.PUBLISHER_EVENTS,
         )
-        self.create_subscription(
+        # Observations are taken in a thread of their own (the lockstep's hot path; see
+        # gdpsr_env.ros.dedicated), under self._lock like every callback that touches the session.
+        self._observations = DedicatedSubscription(
+            self,
             Observation,
             itf.OBSERVATION_TOPIC,
-            self._on_observation,
             itf.STEP_QOS,
-            callback_group=self._control_group,
+            self._on_observation,
             event_callbacks=itf.SUBSCRIPTION_EVENTS,
+            raw=True,  # CDR bytes, unpacked by gdpsr_env.ros.wire (no message objects per step)
+            name="gdpsr-observations",
         )
         self._describe = self.create_client(
             DescribeEnv, itf.DESCRIBE_SERVICE, callback_group=self._control_group
@@ -76,6 +84,14 @@ class EpisodeNode(Node):
             Reset, itf.RESET_SERVICE, callback_group=self._control_group
         )
         self.create_timer(0.2, self._watchdog, callback_group=self._control_group)
+        # Nothing is awaited before a session exists (made once env/describe answers, in the
+        # executor), so observations may be taken from now on.
+        self._observations.start()
+
+    def destroy_node(self) -> None:
+        """Stop the observation thread, then destroy the node."""
+        self._observations.close()
+        super().destroy_node()
 
     # ---- hooks for subclasses ----------------------------------------------------------------
     def step_timeout(self) -> float:
@@ -89,11 +105,15 @@ class EpisodeNode(Node):
     def on_session(self) -> None:
         """Called (under the lock) right after the session is created."""
 
-    def on_result(self, result: Observed, msg: Observation) -> None:
-        """Called (under the lock) after an accepted observation."""
+    def on_result(self, result: Observed, data: bytes, stamp_ns: int) -> None:
+        """Called (under the lock) after an accepted observation.
 
-    def on_sent(self, decision: Decision, msg: Action) -> None:
-        """Called (under the lock) after an ``Action`` was published."""
+        ``data``: the ``Observation`` as taken (CDR bytes, see :mod:`gdpsr_env.ros.wire`);
+        ``stamp_ns``: when it was taken (node clock, nanoseconds).
+        """
+
+    def on_sent(self, decision: Decision, data: bytes, stamp_ns: int) -> None:
+        """Called (under the lock) after an ``Action`` was published (its CDR bytes and stamp)."""
 
     def on_rejected(self, kind: str) -> None:
         """Called (under the lock) after a rejected observation."""
@@ -233,14 +253,14 @@ class EpisodeNode(Node):
             self._send(decision)
 
     def _send(self, d: Decision) -> None:
-        now = self.get_clock().now().to_msg()
-        msg = Action(episode_id=d.episode_id, step=d.step, action=d.action)
-        msg.header.stamp = now
+        stamp_ns = self.get_clock().now().nanoseconds
+        data = wire.encode_action(d.episode_id, d.step, d.action, stamp_ns)
         self._sent_at = time.monotonic()
-        self._action_pub.publish(msg)
-        self.on_sent(d, msg)
+        self._action_pub.publish(data)
+        self.on_sent(d, data, stamp_ns)
         if self._state_pub.get_subscription_count() == 0:
             return  # nobody listens: building and publishing it cost ~1/3 of a step
+        now = Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
         st = FilterState(
             episode_id=d.episode_id,
             step=d.step,
@@ -253,11 +273,22 @@ class EpisodeNode(Node):
         st.q_values = d.q_values.tolist()
         self._state_pub.publish(st)
 
-    def _on_observation(self, msg: Observation) -> None:
+    def _on_observation(self, data: bytes) -> None:
+        stamp_ns = self.get_clock().now().nanoseconds  # when it was taken (the bag's log time)
         with self._lock:
             s = self.session
             if s is None or not self._connected or self.halted:
                 return  # not acting: nothing is awaited
+            try:
+                msg = wire.decode_observation(data)
+            except ValueError as exc:
+                s.rejected["malformed"] += 1
+                self.get_logger().warning(
+                    f"rejected observation (malformed): {exc} [{s.rejected['malformed']} so far]",
+                    throttle_duration_sec=5.0,
+                )
+                self.on_rejected("malformed")
+                return
             result = s.observe(
                 int(msg.episode_id),
                 int(msg.step),
@@ -282,7 +313,7 @@ class EpisodeNode(Node):
                 or result.next.episode_id != msg.episode_id
             ):
                 self._next_episode = int(msg.episode_id) + 1
-            self.on_result(result, msg)
+            self.on_result(result, data, stamp_ns)
             if result.next is not None:
                 self._send(result.next)
             elif s.episode is None:

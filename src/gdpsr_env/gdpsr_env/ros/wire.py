@@ -1,0 +1,162 @@
+"""The two lockstep messages, ``Action`` and ``Observation``, as CDR bytes.
+
+Every env↔agent step is one ``Action`` and one ``Observation``. Building rclpy's message objects
+for them (their ``__init__`` and checked property setters) and converting them to and from C
+costs ~40 µs per message here and a round trip as much again; these small fixed layouts are
+packed and unpacked with :mod:`struct` instead, and the nodes publish and take the bytes
+(``Publisher.publish(bytes)``, ``raw=True`` subscriptions). On the wire nothing changes: it is the
+same CDR (XCDR1, little endian, padding zeroed, as rosbag2 and ``mcap_ros2`` write it), so any
+ROS 2 peer, ``ros2 topic echo`` and the bags see ordinary typed messages. Data with another
+encapsulation (a big-endian peer) is decoded by rclpy's own deserializer.
+"""
+
+from __future__ import annotations
+
+import struct
+from typing import NamedTuple
+
+__all__ = [
+    "ActionFields",
+    "ObservationFields",
+    "decode_action",
+    "decode_observation",
+    "encode_action",
+    "encode_observation",
+]
+
+#: CDR encapsulation header of little-endian XCDR1 data.
+CDR_LE = b"\x00\x01\x00\x00"
+
+# Header{Time{int32 sec, uint32 nanosec}, string frame_id = ""} then the fields, aligned as CDR
+# aligns them relative to the end of the encapsulation header.
+_ACTION = struct.Struct("<4siII4xIIi")  # ..., frame_id length 1, "\0" + 3 padding, 3 fields
+_OBSERVATION = struct.Struct("<4siII4xIIiidBB")
+_STAMP = struct.Struct("<iII")  # sec, nanosec, frame_id length (with its NUL)
+_ACTION_FIELDS = struct.Struct("<IIi")
+_OBSERVATION_FIELDS = struct.Struct("<IIii")
+_OBSERVATION_TAIL = struct.Struct("<dBB")
+
+
+class ActionFields(NamedTuple):
+    """The fields of a ``gdpsr_msgs/msg/Action`` (the header flattened)."""
+
+    sec: int
+    nanosec: int
+    frame_id: str
+    episode_id: int
+    step: int
+    action: int
+
+
+class ObservationFields(NamedTuple):
+    """The fields of a ``gdpsr_msgs/msg/Observation`` (the header flattened)."""
+
+    sec: int
+    nanosec: int
+    frame_id: str
+    episode_id: int
+    step: int
+    action: int
+    observation: int
+    reward: float
+    terminal: bool
+    truncated: bool
+
+
+def _stamp(stamp_ns: int) -> tuple[int, int]:
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    return sec, nanosec
+
+
+def encode_action(episode_id: int, step: int, action: int, stamp_ns: int) -> bytes:
+    """CDR bytes of an ``Action`` stamped ``stamp_ns`` (nanoseconds), with an empty frame_id.
+
+    Raises ValueError when a field does not fit its type (uint32 ids, int32 action).
+    """
+    sec, nanosec = _stamp(stamp_ns)
+    try:
+        return _ACTION.pack(CDR_LE, sec, nanosec, 1, episode_id, step, action)
+    except struct.error as exc:
+        raise ValueError(f"Action field out of range: {exc}") from exc
+
+
+def encode_observation(
+    episode_id: int,
+    step: int,
+    action: int,
+    observation: int,
+    reward: float,
+    terminal: bool,
+    truncated: bool,
+    stamp_ns: int,
+) -> bytes:
+    """CDR bytes of an ``Observation`` stamped ``stamp_ns``, with an empty frame_id."""
+    sec, nanosec = _stamp(stamp_ns)
+    try:
+        return _OBSERVATION.pack(
+            CDR_LE, sec, nanosec, 1, episode_id, step, action, observation, float(reward),
+            bool(terminal), bool(truncated),
+        )  # fmt: skip
+    except struct.error as exc:
+        raise ValueError(f"Observation field out of range: {exc}") from exc
+
+
+def _header(data: bytes) -> tuple[int, int, str, int]:
+    """``(sec, nanosec, frame_id, offset of the next field)`` of little-endian CDR data."""
+    sec, nanosec, n = _STAMP.unpack_from(data, 4)
+    if n < 1 or 16 + n > len(data):
+        raise ValueError(f"bad frame_id length {n} in {len(data)} bytes")
+    raw = bytes(data[16 : 16 + n])
+    if raw[-1] != 0:
+        raise ValueError("frame_id is not NUL-terminated")
+    end = 12 + n  # relative to the end of the encapsulation header
+    return sec, nanosec, raw[:-1].decode("utf-8"), 4 + end + (-end % 4)
+
+
+def _deserialize(data: bytes, msg_type: type):
+    from rclpy.serialization import deserialize_message
+
+    try:
+        return deserialize_message(bytes(data), msg_type)
+    except Exception as exc:  # noqa: BLE001 - rclpy raises several kinds
+        raise ValueError(f"cannot deserialize {msg_type.__name__}: {exc}") from exc
+
+
+def decode_action(data: bytes) -> ActionFields:
+    """The fields of an ``Action`` from its CDR bytes; ValueError if they are not one."""
+    try:
+        if bytes(data[:4]) == CDR_LE:
+            sec, nanosec, frame_id, at = _header(data)
+            return ActionFields(sec, nanosec, frame_id, *_ACTION_FIELDS.unpack_from(data, at))
+    except (struct.error, UnicodeDecodeError) as exc:
+        raise ValueError(f"not an Action: {exc}") from exc
+    from gdpsr_msgs.msg import Action
+
+    m = _deserialize(data, Action)
+    stamp = m.header.stamp
+    return ActionFields(stamp.sec, stamp.nanosec, m.header.frame_id, m.episode_id, m.step,
+                        m.action)  # fmt: skip
+
+
+def decode_observation(data: bytes) -> ObservationFields:
+    """The fields of an ``Observation`` from its CDR bytes; ValueError if they are not one."""
+    try:
+        if bytes(data[:4]) == CDR_LE:
+            sec, nanosec, frame_id, at = _header(data)
+            fields = _OBSERVATION_FIELDS.unpack_from(data, at)
+            at += _OBSERVATION_FIELDS.size
+            at += -(at - 4) % 8  # float64 alignment
+            reward, terminal, truncated = _OBSERVATION_TAIL.unpack_from(data, at)
+            return ObservationFields(
+                sec, nanosec, frame_id, *fields, reward, bool(terminal), bool(truncated)
+            )
+    except (struct.error, UnicodeDecodeError) as exc:
+        raise ValueError(f"not an Observation: {exc}") from exc
+    from gdpsr_msgs.msg import Observation
+
+    m = _deserialize(data, Observation)
+    stamp = m.header.stamp
+    return ObservationFields(
+        stamp.sec, stamp.nanosec, m.header.frame_id, m.episode_id, m.step, m.action,
+        m.observation, m.reward, bool(m.terminal), bool(m.truncated),
+    )  # fmt: skip

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+
 import numpy as np
 import pytest
 from rosutil import FAST_AGENT as FAST
@@ -91,8 +93,20 @@ def test_learning_cycles_latched_snapshot_and_runner(nodes, ros_context):
         assert r.episodes == 30 and r.policy_iteration == done.iteration
         assert 0.0 <= r.ci_low <= r.success_rate <= r.ci_high <= 1.0
         assert r.successes == round(r.success_rate * 30)
-        for proc in (runner, eval_env):
-            assert nodes.stop(proc) == 0
+        assert nodes.stop(runner) == 0
+        # With exit_when_done a runner exits by itself, code 0, once its episodes are done
+        # (the observation that ends the last one is taken in its observation thread).
+        quitter = nodes.start(
+            "gdpsr_agent", "policy_runner", "--ros-args", "-r", "__ns:=/eval", "-r",
+            "policy:=/policy", "-p", "episodes:=5", "-p", "exit_when_done:=true",
+        )  # fmt: skip
+        try:
+            code = quitter.wait(60)
+        except subprocess.TimeoutExpired:
+            code = None
+        assert code == 0, nodes.log_of(quitter)
+        assert "done: success" in nodes.log_of(quitter)
+        assert nodes.stop(eval_env) == 0
     finally:
         client.close()
     assert nodes.stop(agent) == 0 and nodes.stop(env) == 0

@@ -112,6 +112,10 @@ def test_bench_times_the_ros_run_and_its_replay_on_the_same_trajectories(tmp_pat
     assert ros["same_data_seconds"] == min(ros["same_data_seconds_all"])
     assert ros["ratio"] == ros["ros_seconds"] / ros["same_data_seconds"]
     assert ros["steps_per_second"] > 0 and ros["steps_per_second_no_recording"] > 0
+    # The learner's own time on each side (the agent's statuses; the replay's own clock).
+    assert 0 < ros["ros_learn_seconds"] < ros["ros_seconds"]
+    assert 0 < ros["same_data_learn_seconds"] < ros["same_data_seconds"]
     text = out.read_text()
+    assert "the learner's own relearn and replan took" in text
     assert "Each side is the fastest of 2 runs" in text
     assert "all of them learned the same trajectories" in text

@@ -447,6 +447,8 @@ def bench_ros(args) -> dict:
         "ratio": ros.seconds / same["seconds"],
         "ratio_independent": ros.seconds / local.seconds,
         "startup_seconds": startup,
+        "ros_learn_seconds": getattr(ros, "learn_seconds", None),
+        "same_data_learn_seconds": same["learn_seconds"],
         "ratio_after_startup": (ros.seconds - startup) / same["seconds"],
         "ros_success": ros.points[-1][1] if ros.points else None,
         "local_success": local.points[-1][1],
@@ -486,11 +488,13 @@ def _replay_in_process(task, run_dir: Path) -> dict:
     n_eval, every = int(task.options.get("n_eval", 100)), int(task.eval_every)
     bounds = [0, *range(first, len(trajectories), size), len(trajectories)]
     t0 = time.perf_counter()
-    success = float("nan")
+    success, learn = float("nan"), 0.0
     for start, end in itertools.pairwise(bounds):
         learner.sample(pomdp, end - start, rng)  # in-process acting, for its cost
+        t1 = time.perf_counter()
         learner.partial_fit(trajectories[start:end])
         learner.plan()
+        learn += time.perf_counter() - t1
         if end % every == 0 or end == len(trajectories):
             success = evaluate(pomdp, learner.model_, learner.q_, n_eval, rng)
     seconds = time.perf_counter() - t0
@@ -498,7 +502,12 @@ def _replay_in_process(task, run_dir: Path) -> dict:
     for t in trajectories:
         digest.update(np.concatenate([t.actions, t.observations]).tobytes())
         digest.update(t.rewards.tobytes())
-    return {"seconds": seconds, "success": success, "digest": digest.hexdigest()}
+    return {
+        "seconds": seconds,
+        "learn_seconds": learn,
+        "success": success,
+        "digest": digest.hexdigest(),
+    }
 
 
 def _dds_steps(args, run_dir: Path, record: bool) -> dict:
@@ -897,6 +906,28 @@ def _repeats_text(r: dict) -> str:
     )
 
 
+def _added_text(r: dict) -> str:
+    """The sentence splitting what the ROS run adds to its in-process replay."""
+    added = r["ros_seconds"] - r.get("same_data_seconds", r["ros_seconds"])
+    startup = r.get("startup_seconds", 0.0)
+    text = f"What the nodes add ({added:.1f} s): {startup:.1f} s of start-up; "
+    ros_learn, same_learn = r.get("ros_learn_seconds"), r.get("same_data_learn_seconds")
+    if ros_learn is not None and same_learn is not None:
+        rest = added - startup - (ros_learn - same_learn)
+        text += (
+            f"the learner's own relearn and replan took {ros_learn:.1f} s in the agent node "
+            f"against {same_learn:.1f} s in-process for the same work (in the node it shares "
+            "the interpreter with the acting threads, and the checkpoint saved after every "
+            f"plan is written while the next batch is acted); the other {rest:.1f} s are "
+        )
+    else:
+        text += "the rest is "
+    return text + (
+        "the lockstep DDS round trips of every training and evaluation step (at about the "
+        "rate below, plus the decision), which do not shrink when learning gets faster."
+    )
+
+
 def _fastest_under(rows: list[dict]) -> str:
     """How much faster than recomputing the fastest row under the target's 1e-6 rad is."""
     meeting = [e["ratio"] for e in rows if e["angle"] < 1e-6]
@@ -1143,15 +1174,12 @@ def write_markdown(path: Path, res: dict, args) -> None:
             "draw their random numbers differently, so it learns from other trajectories "
             "and does a different amount of FQI work; the ratio is taken on the same data. "
             + _repeats_text(r)
-            + "What the nodes add "
-            f"({r['ros_seconds'] - r.get('same_data_seconds', r['ros_seconds']):.1f} s) is "
-            "their start-up and the lockstep DDS round trips of every training and "
-            "evaluation step (at about the rate below, plus the decision), which do not "
-            "shrink when learning gets faster. Each node takes its step messages in a thread "
-            "of its own, outside rclpy's executor, and packs and unpacks them as CDR bytes "
-            "(`gdpsr_env.ros.dedicated`, `gdpsr_env.ros.wire`): what a step costs is the "
-            "two publishes, the two takes and wake-ups, the env's simulator step and the "
-            "agent's decision (filter update, Q-values of one state, ε-greedy).",
+            + _added_text(r)
+            + " Each node takes its step messages in a thread of its own, outside rclpy's "
+            "executor, and packs and unpacks them as CDR bytes (`gdpsr_env.ros.dedicated`, "
+            "`gdpsr_env.ros.wire`): what a step costs is the two publishes, the two takes and "
+            "wake-ups, the env's simulator step and the agent's decision (filter update, "
+            "Q-values of one state, ε-greedy).",
             "",
             f"Env↔agent steps over DDS on loopback while the agent acts at random (regular "
             f"mode, no planning in the window): {r.get('steps_measured', 0)} steps in "

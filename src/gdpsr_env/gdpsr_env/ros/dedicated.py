@@ -9,6 +9,9 @@ condition, takes each message and runs the callback in its own thread; measured 
 ping-pong of these messages, a round trip takes ~300 µs this way and ~520 µs through a
 ``SingleThreadedExecutor`` on both sides.
 
+The wait set is rclpy's own binding (``_rclpy.WaitSet``), used the way rclpy's public
+``rclpy.wait_for_message`` uses it; the rclpy version is pinned with the rest of the toolchain.
+
 The subscription is an ordinary one of the node (introspection, ``ros2 topic info``, QoS
 matching and remapping are unchanged); only its callback group never lets an executor take it.
 The callback runs concurrently with the executor's callbacks, so the node guards its state with

@@ -21,7 +21,6 @@ import threading
 from collections import Counter
 from typing import Any
 
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
@@ -232,10 +231,10 @@ class EnvNode(Node):
             step_grid, true_state = self._episode_grid, self._sim.state
             self._step += 1
             self._executed += 1
-            now = self.get_clock().now().nanoseconds
+            now = self.get_clock().now()
             out = wire.encode_observation(
                 self._episode_id, self._step, msg.action, int(obs), float(reward),
-                bool(terminal), bool(truncated), now,
+                bool(terminal), bool(truncated), now.nanoseconds,
             )  # fmt: skip
             if terminal or truncated:
                 self._completed += 1
@@ -245,8 +244,7 @@ class EnvNode(Node):
             restarted = terminal or truncated
         self._obs_pub.publish(out)
         if self._visual_pubs is not None:
-            stamp = Time(sec=now // 1_000_000_000, nanosec=now % 1_000_000_000)
-            self._publish_visuals(step_grid, true_state, stamp, restarted)
+            self._publish_visuals(step_grid, true_state, now.to_msg(), restarted)
 
     def _start_episode(self) -> None:
         self._sim.reset()

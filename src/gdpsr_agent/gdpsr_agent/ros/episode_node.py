@@ -15,7 +15,6 @@ import threading
 import time
 from typing import Any
 
-from builtin_interfaces.msg import Time
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 
@@ -253,14 +252,13 @@ class EpisodeNode(Node):
             self._send(decision)
 
     def _send(self, d: Decision) -> None:
-        stamp_ns = self.get_clock().now().nanoseconds
-        data = wire.encode_action(d.episode_id, d.step, d.action, stamp_ns)
+        now = self.get_clock().now()
+        data = wire.encode_action(d.episode_id, d.step, d.action, now.nanoseconds)
         self._sent_at = time.monotonic()
         self._action_pub.publish(data)
-        self.on_sent(d, data, stamp_ns)
+        self.on_sent(d, data, now.nanoseconds)
         if self._state_pub.get_subscription_count() == 0:
             return  # nobody listens: building and publishing it cost ~1/3 of a step
-        now = Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
         st = FilterState(
             episode_id=d.episode_id,
             step=d.step,
@@ -268,7 +266,7 @@ class EpisodeNode(Node):
             greedy=d.greedy,
             iteration=d.iteration,
         )
-        st.header.stamp = now
+        st.header.stamp = now.to_msg()
         st.state = d.state.tolist()
         st.q_values = d.q_values.tolist()
         self._state_pub.publish(st)

@@ -85,7 +85,6 @@ class DedicatedSubscription:
         raw: bool = False,
         name: str = "gdpsr-subscription",
     ) -> None:
-        self._node = node
         self._callback = callback
         self._context = node.context
         self.subscription = node.create_subscription(

@@ -31,6 +31,12 @@ def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
     fqi = res["fqi"]
     assert fqi["ratio"] == fqi["refit"]["seconds"] / fqi["frozen"]["seconds"]
     assert all(0.0 <= fqi[k]["success"] <= 1.0 for k in ("frozen", "refit", "frozen_grow5"))
+    # MushroomRL's refit loop grows our refit's trees: the same Q on every state and successor,
+    # so the same success, in the same number of iterations.
+    assert fqi["mushroom_identical"] is True
+    assert fqi["mushroom"]["success"] == fqi["refit"]["success"]
+    assert fqi["mushroom"]["iterations"] == fqi["refit"]["iterations"]
+    assert fqi["ratio_mushroom"] == fqi["mushroom"]["seconds"] / fqi["frozen"]["seconds"]
     assert 0.0 < res["load"]["probe_start"] and 0.0 < res["load"]["probe_end"]
     brand = res["brand"]
     assert brand["trajectories"] == 150
@@ -46,6 +52,7 @@ def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
     assert three["angle"] < one["angle"] / 10 and three["angle"] < brand["angle"] / 10
     text = out.read_text()
     assert "Brand update" in text and "Wedin's theorem" in text
+    assert "| refit as MushroomRL does |" in text and "Q-values on every state" in text
     assert "| subspace iterations from the previous factors, no Brand |" in text
     assert [row["trajectories"] for row in res["memory_oneshot"]["rows"]] == [110]
 

@@ -40,6 +40,11 @@ def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
     assert 0.0 < res["load"]["probe_start"] and 0.0 < res["load"]["probe_end"]
     brand = res["brand"]
     assert brand["trajectories"] == 150
+    # The ratio is against the fastest recompute: svds of the working rank's triplets, of the
+    # model's rank-3 ones alone, or a dense SVD.
+    recomputes = [brand["svds_seconds"], brand["svds_model_seconds"], brand["dense_seconds"]]
+    assert brand["recompute_seconds"] == min(t for t in recomputes if t is not None)
+    assert brand["ratio"] == brand["recompute_seconds"] / brand["brand_seconds"]
     # Wedin's theorem: the sine of the measured angle never exceeds the bound reported with it.
     assert 0.0 < brand["gap"] and np.sin(brand["angle"]) <= brand["wedin_bound"]
     assert brand["singular_values"][0] == 1.0

@@ -271,7 +271,7 @@ def _brand_stream(
     tpsr._initialise()
     r = tpsr.rank + tpsr.extra_rank
     totals = {"brand": 0.0, "stats": 0.0}
-    per_batch = {"brand": [], "svds": [], "dense": [], "columns": []}
+    per_batch = {"brand": [], "svds": [], "svds_model": [], "dense": [], "columns": []}
     ref = {}
     for i, batch in enumerate(batches):
         svd = tpsr.svd_
@@ -311,6 +311,14 @@ def _brand_stream(
                 per_batch["svds"].append(min(times))
                 order = np.argsort(s)[::-1]
                 ref["svds"] = (u[:, order], s[order])
+                # The model needs only the rank-k triplets (the angle is taken on them), and
+                # svds for k of them alone can be faster: the fastest recompute counts.
+                times = []
+                for _ in range(repeats):
+                    t3 = time.perf_counter()
+                    spla.svds(P, k=min(tpsr.rank, min(P.shape) - 1), random_state=0)
+                    times.append(time.perf_counter() - t3)
+                per_batch["svds_model"].append(min(times))
                 if P.shape[0] * P.shape[1] <= dense_limit:
                     t4 = time.perf_counter()
                     u_d, s_d, _ = np.linalg.svd(P.toarray(), full_matrices=False)
@@ -336,6 +344,7 @@ def bench_brand(args) -> dict:
         batches, pomdp, 5, last, args.brand_dense_limit
     )
     k = tpsr.rank
+    r_work = tpsr.rank + tpsr.extra_rank
     exact_u, exact_s = ref.get("dense", ref["svds"])
 
     def angle_of(t) -> float:
@@ -353,8 +362,9 @@ def bench_brand(args) -> dict:
     gap = float(S_k[-1] - exact_s[k])
     brand = float(np.median(per_batch["brand"]))
     svds = float(np.median(per_batch["svds"]))
+    svds_model = float(np.median(per_batch["svds_model"]))
     dense = float(np.median(per_batch["dense"])) if per_batch["dense"] else None
-    best = min(svds, dense) if dense is not None else svds
+    best = min(svds, svds_model, dense if dense is not None else np.inf)
     extra = []
     for er in args.brand_extra:
         t_er, _, tot_er, pb_er, _ = _brand_stream(batches, pomdp, er, last, 0)
@@ -394,6 +404,9 @@ def bench_brand(args) -> dict:
         "repeats": BRAND_REPEATS,
         "brand_seconds": brand,
         "svds_seconds": svds,
+        "svds_model_seconds": svds_model,
+        "working_rank": r_work,
+        "recompute_seconds": best,
         "dense_seconds": dense,
         "ratio": best / brand,
         "angle": angle,
@@ -414,7 +427,7 @@ def bench_brand(args) -> dict:
     say(
         f"[brand] per batch (median of last {last}, best of {BRAND_REPEATS} each): Brand update "
         f"{brand * 1e3:.2f} ms; "
-        f"recompute svds(k=8) {svds * 1e3:.1f} ms"
+        f"recompute svds(k={r_work}) {svds * 1e3:.1f} ms, svds(k={k}) {svds_model * 1e3:.1f} ms"
         + (f", dense SVD {dense * 1e3:.1f} ms" if dense is not None else "")
     )
     say(
@@ -1023,8 +1036,7 @@ def _brand_angle_text(b: dict) -> str:
         f"their own rank-3 subspaces ({b['residual']:.1e} σ1 here) over that gap, "
         f"{b['wedin_bound']:.1e} rad (the measured angle is well inside it); for the bound to "
         f"promise 1e-6 rad that residual would have to be below about {1e-6 * b['gap']:.0e} "
-        "σ1. The angle shrinks as more triplets are kept, at a cost, and long before it nears "
-        "1e-6 the update is no longer faster than recomputing:"
+        "σ1. The angle shrinks as more triplets are kept, each of them costing time:"
     )
 
 
@@ -1193,7 +1205,9 @@ def write_markdown(path: Path, res: dict, args) -> None:
             f"fastest of {b.get('repeats', 1)} runs of each update, and of each recompute, "
             "from the same state): "
             f"Brand update {b['brand_seconds'] * 1e3:.2f} ms; recompute with ARPACK "
-            f"`svds` (k = 8) {b['svds_seconds'] * 1e3:.1f} ms"
+            f"`svds`: the {b.get('working_rank', 8)} triplets the update keeps "
+            f"{b['svds_seconds'] * 1e3:.1f} ms, the 3 the model uses "
+            f"{b['svds_model_seconds'] * 1e3:.1f} ms"
             + (
                 f", dense LAPACK SVD {b['dense_seconds'] * 1e3:.1f} ms"
                 if b["dense_seconds"]

@@ -19,7 +19,7 @@ def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
             "--only", "split", "fqi", "brand", "memory", "memory_oneshot",
             "--fqi-trajectories", "110", "--fqi-repeats", "2", "--fqi-episodes", "20",
             "--split-budget", "120", "--brand-trajectories", "150", "--brand-extra", "10",
-            "--brand-refine", "3", "--brand-warm", "1", "3",
+            "--brand-refine", "3", "--brand-warm", "1", "3", "--brand-scale", "160",
             "--memory-sizes", "110", "--memory-oneshot-sizes", "110",
             "--out", str(out), "--out-dir", str(tmp_path / "runs"),
         ],
@@ -45,6 +45,12 @@ def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
     recomputes = [brand["svds_seconds"], brand["svds_model_seconds"], brand["dense_seconds"]]
     assert brand["recompute_seconds"] == min(t for t in recomputes if t is not None)
     assert brand["ratio"] == brand["recompute_seconds"] / brand["brand_seconds"]
+    # The same update at more data: a larger P_TH, its own fastest recompute.
+    (more,) = brand["scale"]
+    assert more["trajectories"] == 160 and more["nnz"] > brand["nnz"]
+    assert more["shape"][0] >= brand["shape"][0] and more["shape"][1] >= brand["shape"][1]
+    fastest = min(more["svds_seconds"], more["svds_model_seconds"])
+    assert more["ratio"] == fastest / more["brand_seconds"] and 0.0 < more["angle"] < 0.5
     # Wedin's theorem: the sine of the measured angle never exceeds the bound reported with it.
     assert 0.0 < brand["gap"] and np.sin(brand["angle"]) <= brand["wedin_bound"]
     assert brand["singular_values"][0] == 1.0
@@ -59,6 +65,7 @@ def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
     assert "Brand update" in text and "Wedin's theorem" in text
     assert "| refit as MushroomRL does |" in text and "Q-values on every state" in text
     assert "| subspace iterations from the previous factors, no Brand |" in text
+    assert "| 160 | " in text and "| 150 | " in text  # the scaling table, this run's row first
     assert [row["trajectories"] for row in res["memory_oneshot"]["rows"]] == [110]
 
 

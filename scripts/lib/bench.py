@@ -396,6 +396,30 @@ def bench_brand(args) -> dict:
 
     refined = iterated(args.brand_refine, brand=True)
     warm = iterated(args.brand_warm, brand=False)
+    # The default update against the fastest recompute at more data (svds' cost grows with
+    # P_TH's nonzeros, Brand's mostly with the columns a batch changes).
+    scale = []
+    for n_more in sorted(set(args.brand_scale) - {n_total}):
+        more = sample_trajectories(pomdp, UniformRandomPolicy(), None, None, n_more, args.seed)
+        more_batches = [more[:100]] + [more[i : i + 10] for i in range(100, n_more, 10)]
+        t_n, P_n, _, pb_n, ref_n = _brand_stream(more_batches, pomdp, 5, last, 0)
+        u_n = ref_n["svds"][0]
+        seconds = float(np.median(pb_n["brand"]))
+        recompute = min(float(np.median(pb_n["svds"])), float(np.median(pb_n["svds_model"])))
+        scale.append(
+            {
+                "trajectories": n_more,
+                "shape": list(P_n.shape),
+                "nnz": int(P_n.nnz),
+                "brand_seconds": seconds,
+                "svds_seconds": float(np.median(pb_n["svds"])),
+                "svds_model_seconds": float(np.median(pb_n["svds_model"])),
+                "ratio": recompute / seconds,
+                "angle": float(
+                    np.max(scipy.linalg.subspace_angles(t_n.svd_.U[:, :k], u_n[:, :k]))
+                ),
+            }
+        )
     out = {
         "trajectories": n_total,
         "shape": list(P.shape),
@@ -422,6 +446,7 @@ def bench_brand(args) -> dict:
         "extra": extra,
         "refined": refined,
         "warm": warm,
+        "scale": scale,
     }
     say(f"[brand] P_TH {P.shape[0]}x{P.shape[1]} ({P.nnz} nonzeros) at {n_total} trajectories")
     say(
@@ -457,6 +482,14 @@ def bench_brand(args) -> dict:
             f"[brand] {e['iterations']} subspace iteration(s) on P_TH from the previous "
             f"factors, no Brand: {e['seconds'] * 1e3:.2f} ms per batch ({e['ratio']:.1f}x), "
             f"angle {e['angle']:.2e} rad"
+        )
+    for e in scale:
+        say(
+            f"[brand] at {e['trajectories']} trajectories (P_TH {e['shape'][0]}x"
+            f"{e['shape'][1]}, {e['nnz']} nonzeros): Brand {e['brand_seconds'] * 1e3:.2f} ms, "
+            f"svds(k={r_work}) {e['svds_seconds'] * 1e3:.1f} ms, svds(k={k}) "
+            f"{e['svds_model_seconds'] * 1e3:.1f} ms: {e['ratio']:.1f}x, angle "
+            f"{e['angle']:.2e} rad"
         )
     return out
 
@@ -1258,6 +1291,26 @@ def write_markdown(path: Path, res: dict, args) -> None:
                     "subspace iterations from the previous factors, no Brand", b["warm"]
                 ),
             ]
+        if b.get("scale"):
+            rows = [b] + b["scale"]
+            L += [
+                "With more data the update gains on recomputing: svds' cost grows with the "
+                "nonzeros of P_TH, Brand's mostly with the columns a batch changes and the "
+                "tests it spans (same random-policy data, each row its own run up to that "
+                "many trajectories; the angle against svds):",
+                "",
+                "| trajectories | P_TH | nonzeros | Brand ms per batch | svds, working rank, "
+                "ms | svds, rank 3, ms | fastest recompute / Brand | angle (rad) |",
+                "|---|---|---|---|---|---|---|---|",
+                *(
+                    f"| {e['trajectories']} | {e['shape'][0]} x {e['shape'][1]} | {e['nnz']} "
+                    f"| {e['brand_seconds'] * 1e3:.2f} | {e['svds_seconds'] * 1e3:.1f} | "
+                    f"{e['svds_model_seconds'] * 1e3:.1f} | {e['ratio']:.1f}× | "
+                    f"{e['angle']:.2e} |"
+                    for e in rows
+                ),
+                "",
+            ]
     if "ros" in res:
         r = res["ros"]
         L += [
@@ -1495,6 +1548,14 @@ def parse_args(argv):
         default=[2, 3, 4],
         help="also measure this many subspace iterations against P_TH from the previous "
         "factors, without Brand",
+    )
+    p.add_argument(
+        "--brand-scale",
+        type=int,
+        nargs="*",
+        default=[1200, 2000],
+        help="also measure the default update against the fastest recompute at these many "
+        "trajectories",
     )
     p.add_argument(
         "--brand-dense-limit",

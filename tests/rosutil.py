@@ -118,11 +118,15 @@ class RosClient:
     def __init__(self, context: Any, name: str = "test_client", namespace: str = "") -> None:
         import threading
 
-        from rclpy.executors import MultiThreadedExecutor
+        from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
 
         self.node = Node(name, namespace=namespace, context=context)
-        self.executor = MultiThreadedExecutor(num_threads=2, context=context)
+        # One thread runs every callback, so once it is joined none is in flight when the node
+        # is destroyed. (Jazzy's Executor.shutdown does not wait for a MultiThreadedExecutor's
+        # workers: one still taking a message when the node went raised InvalidHandle, printed
+        # as "exception was never retrieved" at the end of the run.)
+        self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.received: dict[str, list] = {}
         self._lock = threading.Lock()

@@ -327,17 +327,37 @@ def _brand_stream(
     return tpsr, P, totals, per_batch, ref
 
 
+def _random_batches(pomdp, n: int, seed: int) -> list:
+    """``n`` uniformly random trajectories as the Brand section learns them: 100, then 10s."""
+    from gdpsr_agent.learner import sample_trajectories
+    from gdpsr_agent.policies import UniformRandomPolicy
+
+    trajs = sample_trajectories(pomdp, UniformRandomPolicy(), None, None, n, seed)
+    return [trajs[:100]] + [trajs[i : i + 10] for i in range(100, n, 10)]
+
+
+def _brand_times(per_batch: dict) -> dict:
+    """Medians of a stream's timed batches, and Brand's ratio to the fastest recompute."""
+    median = {key: float(np.median(v)) if v else None for key, v in per_batch.items()}
+    recomputes = (median["svds"], median["svds_model"], median["dense"])
+    fastest = min(t for t in recomputes if t is not None)
+    return {
+        "brand_seconds": median["brand"],
+        "svds_seconds": median["svds"],
+        "svds_model_seconds": median["svds_model"],
+        "dense_seconds": median["dense"],
+        "recompute_seconds": fastest,
+        "ratio": fastest / median["brand"],
+    }
+
+
 def bench_brand(args) -> dict:
     """Online Brand update vs a fresh thin SVD of P_TH after every batch."""
     import scipy.linalg
 
-    from gdpsr_agent.learner import sample_trajectories
-    from gdpsr_agent.policies import UniformRandomPolicy
-
     pomdp = _world("gw25")
     n_total = args.brand_trajectories
-    trajs = sample_trajectories(pomdp, UniformRandomPolicy(), None, None, n_total, args.seed)
-    batches = [trajs[:100]] + [trajs[i : i + 10] for i in range(100, n_total, 10)]
+    batches = _random_batches(pomdp, n_total, args.seed)
     say(f"[brand] {len(batches)} batches up to {n_total} random trajectories on gw25 ...")
     last = max(1, args.brand_last)
     tpsr, P, totals, per_batch, ref = _brand_stream(
@@ -360,11 +380,8 @@ def bench_brand(args) -> dict:
         np.linalg.norm(P @ V_k - U_k * S_k, 2), np.linalg.norm(P.T @ U_k - V_k * S_k, 2)
     )
     gap = float(S_k[-1] - exact_s[k])
-    brand = float(np.median(per_batch["brand"]))
-    svds = float(np.median(per_batch["svds"]))
-    svds_model = float(np.median(per_batch["svds_model"]))
-    dense = float(np.median(per_batch["dense"])) if per_batch["dense"] else None
-    best = min(svds, svds_model, dense if dense is not None else np.inf)
+    times = _brand_times(per_batch)
+    brand, best = times["brand_seconds"], times["recompute_seconds"]
     extra = []
     for er in args.brand_extra:
         t_er, _, tot_er, pb_er, _ = _brand_stream(batches, pomdp, er, last, 0)
@@ -400,21 +417,15 @@ def bench_brand(args) -> dict:
     # P_TH's nonzeros, Brand's mostly with the columns a batch changes).
     scale = []
     for n_more in sorted(set(args.brand_scale) - {n_total}):
-        more = sample_trajectories(pomdp, UniformRandomPolicy(), None, None, n_more, args.seed)
-        more_batches = [more[:100]] + [more[i : i + 10] for i in range(100, n_more, 10)]
-        t_n, P_n, _, pb_n, ref_n = _brand_stream(more_batches, pomdp, 5, last, 0)
+        more = _random_batches(pomdp, n_more, args.seed)
+        t_n, P_n, _, pb_n, ref_n = _brand_stream(more, pomdp, 5, last, 0)
         u_n = ref_n["svds"][0]
-        seconds = float(np.median(pb_n["brand"]))
-        recompute = min(float(np.median(pb_n["svds"])), float(np.median(pb_n["svds_model"])))
         scale.append(
             {
                 "trajectories": n_more,
                 "shape": list(P_n.shape),
                 "nnz": int(P_n.nnz),
-                "brand_seconds": seconds,
-                "svds_seconds": float(np.median(pb_n["svds"])),
-                "svds_model_seconds": float(np.median(pb_n["svds_model"])),
-                "ratio": recompute / seconds,
+                **_brand_times(pb_n),
                 "angle": float(
                     np.max(scipy.linalg.subspace_angles(t_n.svd_.U[:, :k], u_n[:, :k]))
                 ),
@@ -426,15 +437,10 @@ def bench_brand(args) -> dict:
         "nnz": int(P.nnz),
         "columns": int(np.median(per_batch["columns"])),
         "repeats": BRAND_REPEATS,
-        "brand_seconds": brand,
-        "svds_seconds": svds,
-        "svds_model_seconds": svds_model,
+        **times,
         "working_rank": r_work,
-        "recompute_seconds": best,
-        "dense_seconds": dense,
-        "ratio": best / brand,
         "angle": angle,
-        "reference": "dense" if dense else "svds",
+        "reference": "dense" if "dense" in ref else "svds",
         "singular_value_rel_error": sv_err,
         "singular_values": [float(v / exact_s[0]) for v in exact_s[: k + 2]],
         "gap": gap / float(exact_s[0]),
@@ -452,8 +458,13 @@ def bench_brand(args) -> dict:
     say(
         f"[brand] per batch (median of last {last}, best of {BRAND_REPEATS} each): Brand update "
         f"{brand * 1e3:.2f} ms; "
-        f"recompute svds(k={r_work}) {svds * 1e3:.1f} ms, svds(k={k}) {svds_model * 1e3:.1f} ms"
-        + (f", dense SVD {dense * 1e3:.1f} ms" if dense is not None else "")
+        f"recompute svds(k={r_work}) {times['svds_seconds'] * 1e3:.1f} ms, svds(k={k}) "
+        f"{times['svds_model_seconds'] * 1e3:.1f} ms"
+        + (
+            f", dense SVD {times['dense_seconds'] * 1e3:.1f} ms"
+            if times["dense_seconds"] is not None
+            else ""
+        )
     )
     say(
         f"[brand] recompute / Brand = {out['ratio']:.1f}x; largest principal angle between "

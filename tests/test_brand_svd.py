@@ -184,3 +184,44 @@ def test_sparse_column_changes_equal_the_dense_ones():
     assert la.subspace_angles(sparse.U[:, :6], dense.U[:, :6]).max() < 1e-9
     assert la.subspace_angles(sparse.V[:, :6], dense.V[:, :6]).max() < 1e-9
     np.testing.assert_allclose(sparse.U.T @ sparse.U, np.eye(sparse.rank), atol=1e-10)
+
+
+@pytest.mark.parametrize("shape", [(300, 200), (30, 20)])  # ARPACK, and the dense path
+def test_recompute_gives_the_leading_triplets_of_the_matrix(shape):
+    rng = np.random.default_rng(11)
+    m, n = shape
+    # Well separated leading values 100, 50, 25, then a noise floor.
+    left, right = (la.qr(rng.standard_normal((d, 3)), mode="economic")[0] for d in (m, n))
+    X = left * [100.0, 50.0, 25.0] @ right.T
+    noisy = rng.random((m, n)) < 0.2
+    X[noisy] += 0.5 * rng.standard_normal(noisy.sum())
+    X = sp.csr_matrix(X) if m > 100 else X
+    svd = IncrementalSVD(6)
+    svd.add_rows(m)
+    svd.add_columns(n)
+    svd.recompute(X)
+    assert svd.rank == 6 and svd.n_updates == 1
+    assert_matches_batch(svd, X.toarray() if sp.issparse(X) else X, 6, tol=1e-9)
+    again = IncrementalSVD(6)
+    again.add_rows(m)
+    again.add_columns(n)
+    again.recompute(X)
+    np.testing.assert_array_equal(again.U, svd.U)  # the same matrix, the same factors
+    np.testing.assert_array_equal(again.S, svd.S)
+
+
+def test_recompute_after_updates_replaces_the_drifted_factors():
+    svd, X = stream(1.0, 12)
+    # Drifted factors (as a truncated update leaves them): a recompute depends on X alone.
+    svd.U = la.qr(svd.U + 0.1 * np.random.default_rng(13).standard_normal(svd.U.shape))[0][
+        :, : svd.rank
+    ]
+    assert la.subspace_angles(la.svd(X)[0][:, :4], svd.U[:, :4]).max() > 1e-3
+    svd.recompute(X)
+    assert_matches_batch(svd, X, 4, tol=1e-9)
+    with pytest.raises(ValueError, match="shape"):
+        svd.recompute(X[:, :-1])
+    with pytest.raises(ValueError, match="finite"):
+        svd.recompute(np.full(X.shape, np.nan))
+    svd.recompute(np.zeros(X.shape))
+    assert svd.rank == 0 and svd.U.shape == (X.shape[0], 0)

@@ -248,6 +248,32 @@ def test_cli_modes_times_epsilons(tmp_path):
     assert (spec.world, spec.runs, spec.budget) == ("gw47", 4, 600)
 
 
+def test_cli_set_gives_learner_arguments(tmp_path):
+    sys.path.insert(0, str(ROOT / "scripts" / "lib"))
+    try:
+        import experiment as cli  # scripts/lib/experiment.py
+    finally:
+        sys.path.remove(str(ROOT / "scripts" / "lib"))
+    args = ["--preset", "fig2c", "--fqi-iterations", "7"]
+    args += ["--set", "svd_update=recompute", "--set", "fqi_window=none", "--set", "tol=0.01"]
+    spec = cli.build_spec(cli.parse_args(args))
+    learner = spec.options["learner"]
+    assert learner == {"fqi_iterations": 7, "svd_update": "recompute", "fqi_window": None,
+                       "tol": 0.01}  # fmt: skip
+    assert ex.get_preset("fig2c").options == {}  # the preset itself is untouched
+    assert spec.description.endswith("; learner svd_update=recompute, fqi_window=None, tol=0.01")
+    for bad, message in (
+        ("mode=regular", "set by --mode"),
+        ("alpha=1", "not NAME=VALUE"),
+        ("svd_update", "not NAME=VALUE"),
+        ("svd_update=exact", "svd_update must be one of"),
+    ):
+        with pytest.raises(SystemExit, match=message):
+            cli.build_spec(cli.parse_args(["--set", bad]))
+    with pytest.raises(SystemExit):
+        cli.parse_args(["--set", "rank=4", "--through-ros"])
+
+
 def test_markdown_table(tiny_result):
     table = ex.markdown_table(tiny_result.summary(), at=[100, 120])
     lines = table.splitlines()

@@ -236,6 +236,34 @@ def test_checkpoint_round_trip_resumes_exactly(tiny, mode):
         np.testing.assert_array_equal(back.q_.to_arrays()[key], value)
 
 
+def test_recompute_learner_is_exact_and_round_trips(tiny):
+    import json
+
+    import scipy.linalg as la
+
+    learner = small_learner(svd_update="recompute", random_state=4)
+    run_learning(tiny, learner, 60, 60, first_batch=30, seed=4)
+    P = learner.tpsr_.statistics_.p_th().toarray()
+    U = la.svd(P, full_matrices=False)[0]
+    assert learner.tpsr_.svd_update == "recompute"
+    assert la.subspace_angles(U[:, :3], learner.tpsr_.svd_.U[:, :3]).max() < 1e-9
+    back = _round_trip(learner)
+    assert back.get_params() == learner.get_params()
+    batch = sample_trajectories(tiny, UniformRandomPolicy(), None, None, 10, 9)
+    for lr in (learner, back):
+        lr.partial_fit(batch, plan=True)
+    assert back.tpsr_.svd_update == "recompute"
+    np.testing.assert_array_equal(back.model_.B, learner.model_.B)
+    # A checkpoint written before the parameter existed loads as Brand's update.
+    arrays = learner.to_arrays()
+    params = json.loads(str(arrays["params.json"]))
+    del params["svd_update"]
+    arrays["params.json"] = np.array(json.dumps(params))
+    arrays = {k: v for k, v in arrays.items() if k != "tpsr.params.svd_update"}
+    old = GoalDirectedLearner.from_arrays(arrays, learner.trajectories_)
+    assert old.svd_update == "brand" and old.tpsr_.svd_update == "brand"
+
+
 def test_checkpoint_checks_its_trajectories(tiny):
     learner = small_learner(random_state=0)
     learner.partial_fit(sample_trajectories(tiny, UniformRandomPolicy(), None, None, 30, 0))
@@ -256,6 +284,8 @@ def test_validation(tiny):
         small_learner(mode="other").partial_fit(tr)
     with pytest.raises(ValueError, match="epsilon"):
         small_learner(epsilon=2.0).partial_fit(tr)
+    with pytest.raises(ValueError, match="svd_update"):
+        small_learner(svd_update="exact", mode="regular").partial_fit(tr)
     with pytest.raises(ValueError, match="n_actions"):
         small_learner().partial_fit([Trajectory([4], [0], [0.0])])
     with pytest.raises(ValueError, match="Trajectory"):

@@ -249,3 +249,45 @@ def test_online_svd_tracks_the_forgetting_statistics_exactly():
     s = la.svdvals(P)
     np.testing.assert_allclose(learner.singular_values_[:5], s[:5], rtol=1e-8)
     np.testing.assert_allclose(learner.svd_.to_dense(), P, atol=1e-9 * np.abs(P).max())
+
+
+def test_recompute_update_is_exact_and_independent_of_the_batching():
+    data = sample(drift_pomdp(), 3000, 5, np.random.default_rng(9))
+    kwargs = dict(rank=2, max_history=2, max_test=2)  # extra_rank=5: Brand truncates
+    batch = OnlineTPSR(2, 2, svd_update="recompute", **kwargs).fit(data)
+    online = OnlineTPSR(2, 2, svd_update="recompute", **kwargs)
+    brand = OnlineTPSR(2, 2, **kwargs)
+    for i in range(0, len(data), 10):
+        online.partial_fit(data[i : i + 10])
+        brand.partial_fit(data[i : i + 10])
+    P = online.statistics_.p_th().toarray()
+    U, s, _ = la.svd(P, full_matrices=False)
+    assert la.subspace_angles(U[:, :2], online.svd_.U[:, :2]).max() < 1e-9
+    np.testing.assert_allclose(online.singular_values_, s[:7], rtol=1e-9)
+    # Brand's truncated update of the same stream drifts from the exact subspace.
+    assert la.subspace_angles(U[:, :2], brand.svd_.U[:, :2]).max() > 1e-6
+    for actions, observations in histories(2, 2, 3):
+        p_batch = model_predictions(batch.model_, actions, observations)[1]
+        p_online = model_predictions(online.model_, actions, observations)[1]
+        np.testing.assert_allclose(p_online, p_batch, atol=1e-9)
+
+
+def test_recompute_checkpoint_resumes_exactly_and_old_checkpoints_are_brand(tmp_path):
+    data = sample(drift_pomdp(), 300, 6, np.random.default_rng(10))
+    learner = OnlineTPSR(2, 2, rank=2, max_history=2, max_test=2, svd_update="recompute")
+    learner.partial_fit(data[:200])
+    np.savez(tmp_path / "learner.npz", **learner.to_arrays())
+    with np.load(tmp_path / "learner.npz", allow_pickle=False) as f:
+        arrays = dict(f)
+    resumed = OnlineTPSR.from_arrays(arrays)
+    assert resumed.svd_update == "recompute"
+    learner.partial_fit(data[200:])
+    resumed.partial_fit(data[200:])
+    np.testing.assert_array_equal(resumed.model_.B, learner.model_.B)
+    del arrays["params.svd_update"]  # written before the parameter existed
+    assert OnlineTPSR.from_arrays(arrays).svd_update == "brand"
+    arrays["params.svd_update"] = np.array(2)
+    with pytest.raises(ValueError, match="checkpoint"):
+        OnlineTPSR.from_arrays(arrays)
+    with pytest.raises(ValueError, match="svd_update"):
+        OnlineTPSR(2, 2, svd_update="exact").fit(data)

@@ -1084,12 +1084,16 @@ def _brand_angle_text(b: dict) -> str:
     )
 
 
+def _now() -> str:
+    return time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+
+
 def write_markdown(path: Path, res: dict, args) -> None:
     """BENCHMARKS.md from the measured numbers."""
     L = [
         "# Benchmarks",
         "",
-        f"Produced by `scripts/bench` on {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+        f"Produced by `scripts/bench` on {res.get('date') or _now()}"
         f" ({platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
         f"{platform.python_version()}{_load_text(res.get('load'))}). Every ratio is measured in "
         "one run of the script on this machine; rerun `scripts/bench` to refresh (`--help` for "
@@ -1322,6 +1326,14 @@ def write_markdown(path: Path, res: dict, args) -> None:
                 ),
                 "",
             ]
+        L += [
+            "Whether the truncation error costs the agent anything is measured on whole "
+            "learning runs: the learner's `svd_update=recompute` takes the recompute above "
+            "(svds of the working rank, `IncrementalSVD.recompute`) after every batch instead "
+            "of Brand's update; see EXPERIMENTS.md, *Ablation: Brand's update vs a fresh SVD "
+            "per batch*.",
+            "",
+        ]
     if "ros" in res:
         r = res["ros"]
         L += [
@@ -1634,6 +1646,7 @@ def main(argv=None) -> int:
     if args.only and json_path.is_file():  # keep the other sections' last numbers
         previous = json.loads(json_path.read_text())
     res = dict(previous)
+    res["date"] = _now()  # the report is dated by when its numbers were measured
     t0 = time.perf_counter()
     load = {"start": os.getloadavg()[0], "probe_start": machine_probe()}
     for name in wanted:

@@ -62,6 +62,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--fqi-iterations", type=int, help="FQI iterations (default 100)")
     p.add_argument("--n-eval", type=int, help="test episodes per evaluation (default 100)")
     p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a GoalDirectedLearner argument for every run, e.g. --set svd_update=recompute "
+        "--set grow_iterations=5 (recorded in spec.json with the experiment's options)",
+    )
+    p.add_argument(
         "--jobs", type=int, default=1, help="local worker processes (default 1; -1: all cores)"
     )
     p.add_argument(
@@ -101,9 +109,52 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         p.error("--jobs must be a positive number or -1")
     if args.scheduler and args.through_ros:
         p.error("--scheduler and --through-ros exclude each other")
+    if args.set and args.through_ros:
+        p.error("--set goes with in-process runs (the nodes take -p NAME:=VALUE)")
     if args.reuse and (args.through_ros or args.from_csv):
         p.error("--reuse goes with in-process runs only (not --through-ros or --from-csv)")
     return args
+
+
+#: GoalDirectedLearner arguments that ``--set`` may not give: the curves and seeds set them.
+_NOT_SETTABLE = {
+    "n_actions": "the world",
+    "n_observations": "the world",
+    "mode": "--mode",
+    "epsilon": "--epsilon",
+    "random_state": "--seed",
+}
+
+
+def learner_overrides(items: list[str]) -> dict:
+    """``--set NAME=VALUE`` items as GoalDirectedLearner keyword arguments.
+
+    A value is an int, a float, ``none`` (None) or else a string; an unknown name, or one that
+    the experiment itself sets, exits with a message naming the allowed ones.
+    """
+    from relearn import coerce
+
+    from gdpsr_agent.learner import GoalDirectedLearner
+
+    allowed = sorted(set(GoalDirectedLearner(1, 1).get_params()) - set(_NOT_SETTABLE))
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if name in _NOT_SETTABLE:
+            raise SystemExit(f"scripts/experiment: --set {item!r}: set by {_NOT_SETTABLE[name]}")
+        if not sep or name not in allowed:
+            raise SystemExit(
+                f"scripts/experiment: --set {item!r}: not NAME=VALUE of a learner argument "
+                f"({', '.join(allowed)})"
+            )
+        out[name] = None if value.lower() in ("none", "null") else coerce(value)
+    try:  # the learner's and its TPSR's own checks, before any run starts
+        learner = GoalDirectedLearner(1, 1, **out)
+        learner._initialise()
+        learner.tpsr_._initialise()
+    except (TypeError, ValueError) as error:
+        raise SystemExit(f"scripts/experiment: --set: {error}") from None
+    return out
 
 
 def build_spec(args: argparse.Namespace) -> ex.ExperimentSpec:
@@ -128,6 +179,10 @@ def build_spec(args: argparse.Namespace) -> ex.ExperimentSpec:
     learner = dict(options.get("learner", {}))
     if args.fqi_iterations is not None:
         learner["fqi_iterations"] = args.fqi_iterations
+    overrides = learner_overrides(args.set)
+    if overrides:
+        spec.description += "; learner " + ", ".join(f"{k}={v}" for k, v in overrides.items())
+    learner.update(overrides)
     if learner:
         options["learner"] = learner
     if args.n_eval is not None:

@@ -20,7 +20,8 @@ from pathlib import Path
 LEARNER_PARAMS = {
     "mode": "mode", "epsilon": "epsilon", "rank": "rank", "max_history": "max_history",
     "max_test": "max_test", "estimator": "estimator", "forgetting": "forgetting",
-    "gamma": "gamma", "fqi_iterations": "fqi_iterations", "n_estimators": "n_estimators",
+    "svd_update": "svd_update", "gamma": "gamma", "fqi_iterations": "fqi_iterations",
+    "n_estimators": "n_estimators",
     "min_samples_split": "min_samples_split", "fqi_mode": "fqi_mode",
     "grow_iterations": "grow_iterations", "fqi_tol": "tol", "seed": "random_state",
 }  # fmt: skip
@@ -72,7 +73,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
-def _coerce(value: str):
+def coerce(value: str):
+    """``value`` as an int, else a float, else the string itself."""
     for kind in (int, float):
         try:
             return kind(value)
@@ -92,7 +94,7 @@ def learner_kwargs(info: dict, overrides: list[str]) -> dict:
                 f"parameter ({', '.join(sorted(LEARNER_PARAMS))}, first_batch, "
                 "batch)"
             )
-        params[name] = _coerce(value)
+        params[name] = coerce(value)
     kwargs = {LEARNER_PARAMS[k]: v for k, v in params.items() if k in LEARNER_PARAMS}
     return kwargs, params
 

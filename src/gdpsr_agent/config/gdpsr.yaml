@@ -22,6 +22,7 @@
     rank: 3              # TPSR dimension k
     estimator: product   # product (non-blind) | ratio
     forgetting: 1.0      # lambda in (0, 1]
+    svd_update: brand    # brand (incremental, the paper's) | recompute (exact)
     gamma: 0.95          # FQI discount
     fqi_iterations: 100
     n_estimators: 25     # M

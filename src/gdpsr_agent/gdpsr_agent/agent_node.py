@@ -38,6 +38,7 @@ from gdpsr_agent.ros.episode_node import EpisodeNode
 from gdpsr_agent.ros.markers import EpisodeMarkers
 from gdpsr_agent.ros.snapshot import policy_to_snapshot
 from gdpsr_agent.session import AgentSession, InstalledPolicy, Observed
+from gdpsr_agent.tpsr import SVD_UPDATES
 from gdpsr_env.ros import interface as itf
 from gdpsr_env.ros.params import ParamSpec, declare_validated, in_range, one_of, run_node
 from gdpsr_msgs.msg import EnvStatus, LearningStatus, PolicySnapshot
@@ -106,6 +107,15 @@ PARAMS = (
         1.0,
         "Forgetting factor lambda in (0, 1] of the counts and the SVD.",
         in_range(0.0, 1.0, lo_open=True),
+        read_only=True,
+    ),
+    ParamSpec(
+        "svd_update",
+        "brand",
+        "How the TPSR's SVD follows the data: brand (Brand's incremental update of the "
+        "changed columns, the paper's) or recompute (a fresh truncated SVD of P_TH after "
+        "every batch: exact, slower as P_TH grows; for ablations).",
+        one_of(list(SVD_UPDATES)),
         read_only=True,
     ),
     ParamSpec(
@@ -463,6 +473,7 @@ class AgentNode(EpisodeNode):
             max_test=p["max_test"],
             estimator=p["estimator"],
             forgetting=p["forgetting"],
+            svd_update=p["svd_update"],
             gamma=p["gamma"],
             fqi_iterations=p["fqi_iterations"],
             n_estimators=p["n_estimators"],

@@ -4,7 +4,8 @@ M. Brand, "Fast low-rank modifications of the thin singular value decomposition"
 Algebra and its Applications 415 (2006). The factorisation ``X ≈ U diag(S) Vᵀ`` is updated for
 ``X <- λ X + A Bᵀ`` by projecting ``A`` and ``B`` on the current subspaces, taking QR factors of
 the residuals, and rotating by the SVD of a small core matrix; the full matrix is never formed
-and never decomposed.
+and never decomposed. :meth:`IncrementalSVD.recompute` replaces the factors by a fresh truncated
+SVD of the whole matrix instead (the exact reference an online update approximates).
 """
 
 from __future__ import annotations
@@ -15,10 +16,13 @@ from collections.abc import Iterator
 import numpy as np
 import scipy.linalg as la
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 __all__ = ["IncrementalSVD", "limit_blas_threads"]
 
 _CONTROLLER: object | None = None
+#: :meth:`IncrementalSVD.recompute` takes a dense SVD of matrices with at most this many entries.
+_DENSE_RECOMPUTE = 40_000
 
 
 @contextlib.contextmanager
@@ -280,6 +284,46 @@ class IncrementalSVD:
         K[r:, :c] += RA
         u, s, vt = _svd(K)
         return u, s, vt, self._keep(s)
+
+    def recompute(self, X: np.ndarray | sp.spmatrix) -> None:
+        """Replace the factors by the ``max_rank`` leading singular triplets of ``X`` itself.
+
+        A fresh truncated SVD, not an update: exact to ARPACK's working precision (``svds``
+        with ``tol=0``, started from a fixed vector, so the same ``X`` gives the same factors);
+        a dense LAPACK SVD when ``X`` is too small for ARPACK. ``forgetting`` is not applied
+        (``X`` is taken as it is); counts as one update.
+
+        Parameters
+        ----------
+        X : array_like or sparse, shape ``self.shape``
+
+        """
+        with limit_blas_threads(self.blas_threads):
+            self._recompute(X)
+
+    def _recompute(self, X: np.ndarray | sp.spmatrix) -> None:
+        X = sp.csr_matrix(X, dtype=np.float64) if sp.issparse(X) else np.asarray(X, np.float64)
+        if X.ndim != 2 or X.shape != self.shape:
+            raise ValueError(f"X must have shape {self.shape}, got {X.shape}")
+        values = X.data if sp.issparse(X) else X
+        if not np.all(np.isfinite(values)):
+            raise ValueError("X must be finite")
+        m, n = X.shape
+        k = min(self.max_rank, m, n)
+        if k == 0 or not np.any(values):
+            self.U, self.S, self.V = np.zeros((m, 0)), np.zeros(0), np.zeros((n, 0))
+        elif k >= min(m, n) - 1 or m * n <= _DENSE_RECOMPUTE:
+            u, s, vt = _svd(X.toarray() if sp.issparse(X) else X)
+            self.U, self.S, self.V = u[:, :k], s[:k], vt[:k].T
+        else:
+            # A fixed start vector (not a random one): the result depends on X alone.
+            v0 = np.random.default_rng(0).standard_normal(min(m, n))
+            u, s, vt = spla.svds(X, k=k, tol=0, v0=v0, solver="arpack")
+            order = np.argsort(s)[::-1]
+            self.U, self.S, self.V = u[:, order], s[order], vt[order].T
+        keep = self._keep(self.S)
+        self.U, self.S, self.V = self.U[:, :keep], self.S[:keep], self.V[:, :keep]
+        self.n_updates += 1
 
     def reorthogonalize(self) -> None:
         """Restore orthonormal ``U`` and ``V``: QR of each, R factors folded into the core."""

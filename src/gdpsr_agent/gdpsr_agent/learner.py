@@ -21,7 +21,7 @@ import numpy as np
 from gdpsr_agent.forest import FlatForest
 from gdpsr_agent.fqi import FittedQIteration, q_values_flat
 from gdpsr_agent.policies import EpsilonGreedyPolicy, GreedyPolicy, QPolicy, UniformRandomPolicy
-from gdpsr_agent.tpsr import OnlineTPSR, TPSRModel
+from gdpsr_agent.tpsr import SVD_UPDATES, OnlineTPSR, TPSRModel
 from gdpsr_agent.trajectory import Trajectory, pack
 
 __all__ = [
@@ -59,11 +59,12 @@ _PARAM_NAMES = (
     "max_test",
     "estimator",
     "forgetting",
+    "svd_update",
     *FQI_PARAM_NAMES,
     "random_state",
 )
 #: Parameters added after the first checkpoints: their defaults fill in for older files.
-_OPTIONAL_PARAMS = {"fqi_window": None}
+_OPTIONAL_PARAMS = {"fqi_window": None, "svd_update": "brand"}
 _TIMING_KEYS = ("relearn", "filter", "fqi", "replan")
 
 
@@ -348,8 +349,9 @@ class GoalDirectedLearner:
     mode : {"adaptive", "regular"}, default="adaptive"
     epsilon : float, default=0.2
         Exploration of the epsilon-greedy behaviour policy (adaptive mode).
-    rank, max_history, max_test, estimator, forgetting
-        Passed to :class:`~gdpsr_agent.tpsr.OnlineTPSR`.
+    rank, max_history, max_test, estimator, forgetting, svd_update
+        Passed to :class:`~gdpsr_agent.tpsr.OnlineTPSR` (``svd_update="recompute"``: a fresh
+        truncated SVD after every batch instead of Brand's update, for ablations).
     gamma : float, default=0.95
         Discount factor of fitted Q iteration.
     fqi_iterations, n_estimators, min_samples_split, fqi_mode, grow_iterations, tol
@@ -406,6 +408,7 @@ class GoalDirectedLearner:
         tol: float = 1e-4,
         random_state=None,
         fqi_window: int | None = None,
+        svd_update: str = "brand",
     ) -> None:
         self.n_actions = n_actions
         self.n_observations = n_observations
@@ -425,6 +428,7 @@ class GoalDirectedLearner:
         self.tol = tol
         self.random_state = random_state
         self.fqi_window = fqi_window
+        self.svd_update = svd_update
 
     # ------------------------------------------------------------------------ state
     def _initialise(self) -> None:
@@ -437,6 +441,8 @@ class GoalDirectedLearner:
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         recent_trajectories([], self.fqi_window)  # validates fqi_window
+        if self.svd_update not in SVD_UPDATES:
+            raise ValueError(f"svd_update must be one of {SVD_UPDATES}, got {self.svd_update!r}")
         rng = np.random.default_rng(self.random_state)
         tpsr_rng, self._fqi_rng = rng.spawn(2)
         self.tpsr_ = OnlineTPSR(
@@ -448,6 +454,7 @@ class GoalDirectedLearner:
             estimator=self.estimator,
             forgetting=self.forgetting,
             random_state=tpsr_rng,
+            svd_update=self.svd_update,
         )
         self.trajectories_: list[Trajectory] = []
         self._pending: list[Trajectory] = []

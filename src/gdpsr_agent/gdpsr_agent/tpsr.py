@@ -10,6 +10,8 @@ SVD ``P_TH ≈ U S Vᵀ`` of the count-weighted test-history matrix,
 the state is updated by ``b_{t+1} = B_ao b_t / (b∞ᵀ B_ao b_t)`` and predicts
 ``p(o | h, a) = b∞ᵀ B_ao b_t``. The SVD is maintained incrementally (Brand 2006; Boots and Gordon
 2011): each batch of trajectories changes only the columns of the histories it passes through.
+``svd_update="recompute"`` takes a fresh truncated SVD of ``P_TH`` after every batch instead (the
+exact reference the incremental update approximates, for ablations).
 """
 
 from __future__ import annotations
@@ -23,7 +25,11 @@ from gdpsr_agent.brand_svd import IncrementalSVD, limit_blas_threads
 from gdpsr_agent.statistics import ESTIMATORS, PrefixStatistics
 from gdpsr_agent.trajectory import Trajectory, pack
 
-__all__ = ["OnlineTPSR", "TPSRModel"]
+__all__ = ["SVD_UPDATES", "OnlineTPSR", "TPSRModel"]
+
+#: How :class:`OnlineTPSR` keeps its SVD after a batch: Brand's incremental update of the
+#: changed columns, or a fresh truncated SVD of the whole ``P_TH``.
+SVD_UPDATES = ("brand", "recompute")
 
 # Singular values at or below this fraction of the largest are left out of the model.
 _MODEL_RTOL = 1e-10
@@ -265,6 +271,11 @@ class OnlineTPSR:
         ``λ`` in (0, 1]: counts and singular values are scaled by it before each batch.
     extra_rank : int, default 5
         Singular triplets kept beyond ``rank`` in the incremental SVD, for accuracy.
+    svd_update : {"brand", "recompute"}, default "brand"
+        "brand": Brand's incremental update of the columns a batch changed (the paper's
+        algorithm; truncated to ``rank + extra_rank`` triplets, so it drifts from the exact
+        SVD). "recompute": a fresh truncated SVD of ``P_TH`` after every batch
+        (:meth:`IncrementalSVD.recompute`; exact, and slower as ``P_TH`` grows).
     reorth_every : int, default 10
         Re-orthogonalise the SVD factors every this many batches (0: never).
     random_state : int, Generator or None
@@ -312,6 +323,7 @@ class OnlineTPSR:
         reorth_every: int = 10,
         random_state: int | np.random.Generator | None = None,
         min_normalizer: float = 1e-9,
+        svd_update: str = "brand",
     ) -> None:
         self.n_actions = n_actions
         self.n_observations = n_observations
@@ -324,8 +336,11 @@ class OnlineTPSR:
         self.reorth_every = reorth_every
         self.min_normalizer = min_normalizer
         self.random_state = random_state
+        self.svd_update = svd_update
 
     def _validate_params(self) -> None:
+        if self.svd_update not in SVD_UPDATES:
+            raise ValueError(f"svd_update must be one of {SVD_UPDATES}, got {self.svd_update!r}")
         for name, low in (("rank", 1), ("extra_rank", 0), ("reorth_every", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
@@ -379,7 +394,10 @@ class OnlineTPSR:
         svd = self.svd_
         svd.add_rows(change.n_new_tests)
         svd.add_columns(change.n_new_histories)
-        svd.update_columns(change.columns, change.delta())
+        if self.svd_update == "recompute":
+            svd.recompute(self.statistics_.p_th())
+        else:
+            svd.update_columns(change.columns, change.delta())
         self._build_model()
         if trajectories:
             actions, observations, _, lengths, _ = pack(trajectories)
@@ -454,6 +472,7 @@ class OnlineTPSR:
         )
         out["params.estimator"] = np.array(ESTIMATORS.index(self.estimator), dtype=np.int64)
         out["params.float"] = np.array([self.forgetting, self.min_normalizer], dtype=np.float64)
+        out["params.svd_update"] = np.array(SVD_UPDATES.index(self.svd_update), dtype=np.int64)
         return out
 
     @classmethod
@@ -463,6 +482,11 @@ class OnlineTPSR:
             ints = [int(v) for v in np.asarray(arrays["params.int"])]
             floats = [float(v) for v in np.asarray(arrays["params.float"])]
             estimator = ESTIMATORS[int(arrays["params.estimator"])]
+            # Checkpoints written before svd_update existed were all Brand's.
+            svd_update_index = int(arrays.get("params.svd_update", 0))
+            if not 0 <= svd_update_index < len(SVD_UPDATES):
+                raise IndexError(f"svd_update index {svd_update_index}")
+            svd_update = SVD_UPDATES[svd_update_index]
             stats = {k[6:]: arrays[k] for k in arrays if k.startswith("stats.")}
             svd = {k[4:]: arrays[k] for k in arrays if k.startswith("svd.")}
         except (KeyError, IndexError, TypeError) as error:
@@ -480,6 +504,7 @@ class OnlineTPSR:
             extra_rank=ints[5],
             reorth_every=ints[6],
             min_normalizer=floats[1],
+            svd_update=svd_update,
         )
         learner._validate_params()
         learner.statistics_ = PrefixStatistics.from_arrays(stats)

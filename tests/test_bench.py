@@ -20,6 +20,7 @@ def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
             "--fqi-trajectories", "110", "--fqi-repeats", "2", "--fqi-episodes", "20",
             "--split-budget", "120", "--brand-trajectories", "150", "--brand-extra", "10",
             "--brand-refine", "3", "--brand-warm", "1", "3", "--brand-scale", "160",
+            "--brand-learned", "1",
             "--memory-sizes", "110", "--memory-oneshot-sizes", "110",
             "--out", str(out), "--out-dir", str(tmp_path / "runs"),
         ],
@@ -55,6 +56,9 @@ def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
     assert 0.0 < brand["gap"] and np.sin(brand["angle"]) <= brand["wedin_bound"]
     assert brand["singular_values"][0] == 1.0
     # Subspace iterations against P_TH after each update remove most of the truncation error.
+    (learned,) = brand["learned"]  # one goal-directed run of 150 trajectories, seed 0
+    assert learned["seed"] == 0 and 0.0 <= learned["angle"] < 0.5
+    assert learned["singular_values"][0] == 1.0 and learned["shape"][0] > 0
     (refined,) = brand["refined"]
     assert refined["iterations"] == 3 and refined["angle"] < brand["angle"] / 10
     # So do they from the previous batch's factors alone, the more of them the closer.
@@ -66,6 +70,8 @@ def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
     assert "| refit as MushroomRL does |" in text and "Q-values on every state" in text
     assert "| subspace iterations from the previous factors, no Brand |" in text
     assert "| 160 | " in text and "| 150 | " in text  # the scaling table, this run's row first
+    assert "at the end of 1 goal-directed learning run (" in text and "seed 0)" in text
+    assert "svd_update=recompute" in text
     assert [row["trajectories"] for row in res["memory_oneshot"]["rows"]] == [110]
 
 

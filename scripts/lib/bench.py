@@ -351,6 +351,29 @@ def _brand_times(per_batch: dict) -> dict:
     }
 
 
+def _brand_on_learned_data(pomdp, n: int, seed: int) -> dict:
+    """Brand's angle at the end of one goal-directed learning run (the learner's own data)."""
+    import scipy.linalg
+    import scipy.sparse.linalg as spla
+
+    from gdpsr_agent.learner import GoalDirectedLearner, run_learning
+
+    learner = GoalDirectedLearner(pomdp.n_actions, pomdp.n_observations, epsilon=0.2)
+    run_learning(pomdp, learner, n, n, seed=seed)
+    tpsr = learner.tpsr_
+    k = tpsr.rank
+    P = tpsr.statistics_.p_th()
+    u, s, _ = spla.svds(P, k=k + tpsr.extra_rank, random_state=0)
+    order = np.argsort(s)[::-1]
+    u, s = u[:, order], s[order]
+    return {
+        "seed": seed,
+        "shape": list(P.shape),
+        "angle": float(np.max(scipy.linalg.subspace_angles(tpsr.svd_.U[:, :k], u[:, :k]))),
+        "singular_values": [float(v / s[0]) for v in s[: k + 2]],
+    }
+
+
 def bench_brand(args) -> dict:
     """Online Brand update vs a fresh thin SVD of P_TH after every batch."""
     import scipy.linalg
@@ -431,6 +454,9 @@ def bench_brand(args) -> dict:
                 ),
             }
         )
+    learned = [
+        _brand_on_learned_data(pomdp, n_total, args.seed + i) for i in range(args.brand_learned)
+    ]
     out = {
         "trajectories": n_total,
         "shape": list(P.shape),
@@ -453,6 +479,7 @@ def bench_brand(args) -> dict:
         "refined": refined,
         "warm": warm,
         "scale": scale,
+        "learned": learned,
     }
     say(f"[brand] P_TH {P.shape[0]}x{P.shape[1]} ({P.nnz} nonzeros) at {n_total} trajectories")
     say(
@@ -1326,6 +1353,21 @@ def write_markdown(path: Path, res: dict, args) -> None:
                 ),
                 "",
             ]
+        learned = b.get("learned") or []
+        if learned:
+            plural = "s" if len(learned) > 1 else ""
+            angles = ", ".join(f"{e['angle']:.1e}" for e in learned)
+            sv3 = ", ".join(f"{e['singular_values'][2]:.3f}" for e in learned)
+            sv4 = ", ".join(f"{e['singular_values'][3]:.3f}" for e in learned)
+            L += [
+                "The figures above are on uniformly random data. On a learner's own data, at the "
+                f"end of {len(learned)} goal-directed learning run{plural} "
+                "(GW-25, ε = 0.2, "
+                f"{b['trajectories']} trajectories each, seed{plural} "
+                f"{', '.join(str(e['seed']) for e in learned)}), Brand's rank-3 subspace is "
+                f"{angles} rad from svds' (σ3/σ1 = {sv3}; σ4/σ1 = {sv4}).",
+                "",
+            ]
         L += [
             "Whether the truncation error costs the agent anything is measured on whole "
             "learning runs: the learner's `svd_update=recompute` takes the recompute above "
@@ -1563,6 +1605,13 @@ def parse_args(argv):
         nargs="*",
         default=[1, 2, 3],
         help="also measure Brand followed by this many subspace iterations against P_TH",
+    )
+    p.add_argument(
+        "--brand-learned",
+        type=int,
+        default=3,
+        help="also measure Brand's angle at the end of this many goal-directed learning runs "
+        "(eps 0.2, --brand-trajectories each, seeds --seed, --seed + 1, ...)",
     )
     p.add_argument(
         "--brand-warm",

@@ -262,6 +262,13 @@ def test_cli_set_gives_learner_arguments(tmp_path):
                        "tol": 0.01}  # fmt: skip
     assert ex.get_preset("fig2c").options == {}  # the preset itself is untouched
     assert spec.description.endswith("; learner svd_update=recompute, fqi_window=None, tol=0.01")
+    spec = cli.build_spec(cli.parse_args([*args, "--mode", "adaptive", "--epsilon", "0.2"]))
+    assert spec.description == (
+        "Figure 2(c): GW-25, eps 0.5 vs eps 0.2 vs regular; curves adaptive eps 0.2; "
+        "learner svd_update=recompute, fqi_window=None, tol=0.01"
+    )
+    spec = cli.build_spec(cli.parse_args([*args, "--description", "an ablation"]))
+    assert spec.description == "an ablation"
     for bad, message in (
         ("mode=regular", "set by --mode"),
         ("alpha=1", "not NAME=VALUE"),

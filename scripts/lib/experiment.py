@@ -100,6 +100,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "evaluation period, seed and options) and run only the missing ones: "
         "e.g. grow 20 runs to 100 with --runs 100 --reuse DIR",
     )
+    p.add_argument(
+        "--description",
+        help="the experiment's description in spec.json (default: the preset's, with what "
+        "--mode, --epsilon and --set changed)",
+    )
     p.add_argument("--title", help="plot title")
     p.add_argument("--out", type=Path, help="output folder (default runs/experiment-<time>)")
     p.add_argument("--no-plot", action="store_true", help="do not write curves.png")
@@ -175,6 +180,9 @@ def build_spec(args: argparse.Namespace) -> ex.ExperimentSpec:
             else:
                 curves.append((mode, None))
         spec.curves = curves
+        spec.description += "; curves " + ", ".join(
+            mode if e is None else f"{mode} eps {e:g}" for mode, e in curves
+        )
     options = dict(spec.options)
     learner = dict(options.get("learner", {}))
     if args.fqi_iterations is not None:
@@ -183,6 +191,8 @@ def build_spec(args: argparse.Namespace) -> ex.ExperimentSpec:
     if overrides:
         spec.description += "; learner " + ", ".join(f"{k}={v}" for k, v in overrides.items())
     learner.update(overrides)
+    if args.description is not None:
+        spec.description = args.description
     if learner:
         options["learner"] = learner
     if args.n_eval is not None:

@@ -351,9 +351,15 @@ def _brand_times(per_batch: dict) -> dict:
     }
 
 
+def _angle(A: np.ndarray, B: np.ndarray, k: int) -> float:
+    """Largest principal angle (rad) between the spans of the first ``k`` columns of A and B."""
+    import scipy.linalg
+
+    return float(np.max(scipy.linalg.subspace_angles(A[:, :k], B[:, :k])))
+
+
 def _brand_on_learned_data(pomdp, n: int, seed: int) -> dict:
     """Brand's angle at the end of one goal-directed learning run (the learner's own data)."""
-    import scipy.linalg
     import scipy.sparse.linalg as spla
 
     from gdpsr_agent.learner import GoalDirectedLearner, run_learning
@@ -369,15 +375,13 @@ def _brand_on_learned_data(pomdp, n: int, seed: int) -> dict:
     return {
         "seed": seed,
         "shape": list(P.shape),
-        "angle": float(np.max(scipy.linalg.subspace_angles(tpsr.svd_.U[:, :k], u[:, :k]))),
+        "angle": _angle(tpsr.svd_.U, u, k),
         "singular_values": [float(v / s[0]) for v in s[: k + 2]],
     }
 
 
 def bench_brand(args) -> dict:
     """Online Brand update vs a fresh thin SVD of P_TH after every batch."""
-    import scipy.linalg
-
     pomdp = _world("gw25")
     n_total = args.brand_trajectories
     batches = _random_batches(pomdp, n_total, args.seed)
@@ -391,7 +395,7 @@ def bench_brand(args) -> dict:
     exact_u, exact_s = ref.get("dense", ref["svds"])
 
     def angle_of(t) -> float:
-        return float(np.max(scipy.linalg.subspace_angles(t.svd_.U[:, :k], exact_u[:, :k])))
+        return _angle(t.svd_.U, exact_u, k)
 
     angle = angle_of(tpsr)
     sv_err = float(np.max(np.abs(tpsr.svd_.S[:k] - exact_s[:k]) / exact_s[0]))
@@ -449,9 +453,7 @@ def bench_brand(args) -> dict:
                 "shape": list(P_n.shape),
                 "nnz": int(P_n.nnz),
                 **_brand_times(pb_n),
-                "angle": float(
-                    np.max(scipy.linalg.subspace_angles(t_n.svd_.U[:, :k], u_n[:, :k]))
-                ),
+                "angle": _angle(t_n.svd_.U, u_n, k),
             }
         )
     learned = [

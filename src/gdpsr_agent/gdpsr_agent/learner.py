@@ -21,7 +21,7 @@ import numpy as np
 from gdpsr_agent.forest import FlatForest
 from gdpsr_agent.fqi import FittedQIteration, q_values_flat
 from gdpsr_agent.policies import EpsilonGreedyPolicy, GreedyPolicy, QPolicy, UniformRandomPolicy
-from gdpsr_agent.tpsr import SVD_UPDATES, OnlineTPSR, TPSRModel
+from gdpsr_agent.tpsr import OnlineTPSR, TPSRModel
 from gdpsr_agent.trajectory import Trajectory, pack
 
 __all__ = [
@@ -441,8 +441,6 @@ class GoalDirectedLearner:
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         recent_trajectories([], self.fqi_window)  # validates fqi_window
-        if self.svd_update not in SVD_UPDATES:
-            raise ValueError(f"svd_update must be one of {SVD_UPDATES}, got {self.svd_update!r}")
         rng = np.random.default_rng(self.random_state)
         tpsr_rng, self._fqi_rng = rng.spawn(2)
         self.tpsr_ = OnlineTPSR(
@@ -456,6 +454,7 @@ class GoalDirectedLearner:
             random_state=tpsr_rng,
             svd_update=self.svd_update,
         )
+        self.tpsr_._validate_params()  # now, not at the first relearn (regular mode: a plan)
         self.trajectories_: list[Trajectory] = []
         self._pending: list[Trajectory] = []
         self.n_plans_ = 0

@@ -56,7 +56,9 @@ def _fake_method(world, budget, eval_every, seed, options):
 
 
 # -------------------------------------------------------------------------------- registries
-@pytest.mark.parametrize("name", ["fig2a", "fig2b", "fig2c", "fig2d", "fig3", "quick"])
+@pytest.mark.parametrize(
+    "name", ["fig2a", "fig2b", "fig2b-long", "fig2c", "fig2d", "fig3", "quick"]
+)
 def test_presets_resolve(name):
     spec = ex.get_preset(name)
     assert name in ex.presets()
@@ -72,6 +74,17 @@ def test_paper_presets_settings():
     assert ex.get_preset("fig2a").runs == 100 and ex.get_preset("fig3").runs == 40
     assert ("adaptive", 0.5) in ex.get_preset("fig2c").curves
     assert len({e for _, e in ex.get_preset("fig3").curves}) >= 5
+
+
+def test_long_gw47_preset_extends_fig2b():
+    base, long = ex.get_preset("fig2b"), ex.get_preset("fig2b-long")
+    assert (long.world, long.curves, long.seed, long.options) == (
+        base.world,
+        base.curves,
+        base.seed,
+        base.options,
+    )
+    assert long.budget > base.budget and long.budget % long.eval_every == 0
 
 
 def test_get_preset_returns_a_copy():

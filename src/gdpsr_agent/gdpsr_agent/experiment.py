@@ -792,6 +792,19 @@ register_preset(
     },
 )
 register_preset(
+    "fig2b-long",
+    {
+        "world": "gw47",
+        "budget": 2000,
+        "eval_every": 100,
+        "seed": 0,
+        "runs": 40,
+        "curves": [("adaptive", 0.2), ("regular", None)],
+        "description": "Figure 2(b) extended: GW-47, goal-directed (eps 0.2) vs regular, "
+        "to 2000 trajectories",
+    },
+)
+register_preset(
     "fig2c",
     {
         **_PAPER,

@@ -427,6 +427,56 @@ def test_cli_reuse_continues_into_the_same_folder(tmp_path):
         assert runs[(x.method, x.run)].points == x.points
 
 
+def test_cli_sigterm_ends_the_workers_and_keeps_the_finished_runs(tmp_path):
+    """SIGTERM (e.g. from `timeout`) to a parallel experiment: exit 130 at once, no worker
+    process left computing, and the finished runs in partial.csv for --reuse."""
+    import signal
+    import time
+
+    import psutil
+
+    out, log = tmp_path / "exp", tmp_path / "stderr.txt"
+    args = ["--world", "gw25", "--runs", "8", "--jobs", "2", "--budget", "200",
+            "--eval-every", "50", "--fqi-iterations", "20", "--quiet", "--no-plot",
+            "--out", str(out)]  # fmt: skip
+    with open(log, "w") as stderr:  # a file, not a pipe: orphaned workers would hold a pipe
+        proc = subprocess.Popen(
+            [sys.executable, str(ROOT / "scripts" / "lib" / "experiment.py"), *args],
+            stdout=subprocess.DEVNULL,
+            stderr=stderr,
+            env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"},
+        )
+    workers: list[psutil.Process] = []
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            partial = out / "partial.csv"
+            if partial.is_file() and partial.read_text().count("\n") > 1:  # a run is in
+                break
+            time.sleep(0.05)
+        workers = psutil.Process(proc.pid).children(recursive=True)
+        assert proc.poll() is None and workers, "the experiment ended before the signal"
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+        err = log.read_text()
+        assert proc.returncode == 130, err
+        assert "interrupted" in err and "--reuse" in err
+        _, alive = psutil.wait_procs(workers, timeout=10)
+        assert not alive, f"worker processes outlived the experiment: {alive}"
+        finished = ex.read_csv(out / "partial.csv")
+        assert 1 <= len(finished) < 16
+        assert f"{len(finished)} finished run(s)" in err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for w in workers:  # the test's own grandchildren, if the experiment left them
+            try:
+                w.kill()
+            except psutil.NoSuchProcess:
+                pass
+
+
 @pytest.mark.ros
 def test_cli_through_ros_runs_the_nodes(tmp_path):
     """--through-ros: the same experiment through the env and agent nodes over DDS."""

@@ -34,7 +34,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from launcher import ROOT  # noqa: E402
+from launcher import ROOT, interrupt_on_sigterm  # noqa: E402
 
 _SRC = [str(ROOT / "src" / pkg) for pkg in ("gdpsr_env", "gdpsr_agent")]
 sys.path[:0] = [p for p in _SRC if p not in sys.path]
@@ -1689,6 +1689,7 @@ def parse_args(argv):
 def main(argv=None) -> int:
     """Run the benchmarks; print and write BENCHMARKS.md."""
     args = parse_args(argv)
+    interrupt_on_sigterm()  # SIGTERM (e.g. from `timeout`) stops the worker processes too
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))  # no cross-talk
     wanted = [s for s in (args.only or SECTIONS) if s not in args.skip]

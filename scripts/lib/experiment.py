@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from launcher import ROOT  # noqa: E402
+from launcher import ROOT, interrupt_on_sigterm  # noqa: E402
 
 # The core modules come from the source tree (the same code the nodes run once built), also in
 # worker processes, so an experiment needs no rebuild after an edit.
@@ -303,15 +303,17 @@ def print_table(result: ex.ExperimentResult) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Run the experiment of the command line; return 0 on success."""
     args = parse_args(argv)
+    interrupt_on_sigterm()  # SIGTERM (e.g. from `timeout`) ends the worker processes too
     # Nodes started here get a ROS domain of their own unless the user chose one, so they
     # cannot cross-talk with other node sets on this machine; discovery stays on loopback.
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
     if args.list_presets:
+        width = max(map(len, ex.presets()))
         for name in ex.presets():
             spec = ex.get_preset(name)
             print(
-                f"{name:8s} {spec.world:6s} {spec.runs:3d} runs x {spec.budget} traj, "
+                f"{name:{width}s} {spec.world:6s} {spec.runs:3d} runs x {spec.budget} traj, "
                 f"curves {spec.curves}: {spec.description}"
             )
         return 0
@@ -365,6 +367,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         # Finished runs are appended to partial.csv as they arrive (the reused ones first), so
         # an interrupted experiment can still be aggregated or continued (--reuse DIR).
+        saved = len(reuse)
         with open(out / "partial.csv", "w", newline="") as partial:
             writer = csv.writer(partial)
             writer.writerow(ex.CSV_FIELDS)
@@ -373,17 +376,27 @@ def main(argv: list[str] | None = None) -> int:
             partial.flush()
 
             def save(run: ex.RunResult) -> None:
+                nonlocal saved
                 writer.writerows(ex.csv_rows(run))
                 partial.flush()
+                saved += 1
 
-            result = ex.run_experiment(
-                spec,
-                jobs=args.jobs,
-                scheduler=args.scheduler,
-                progress=not args.quiet,
-                on_result=save,
-                reuse=reuse,
-            )
+            try:
+                result = ex.run_experiment(
+                    spec,
+                    jobs=args.jobs,
+                    scheduler=args.scheduler,
+                    progress=not args.quiet,
+                    on_result=save,
+                    reuse=reuse,
+                )
+            except KeyboardInterrupt:  # Ctrl-C or SIGTERM; joblib has ended its workers
+                print(
+                    f"\nscripts/experiment: interrupted; {saved} finished run(s) are in "
+                    f"{out / 'partial.csv'} (continue with --reuse {out})",
+                    file=sys.stderr,
+                )
+                return 130
     paths = ex.write_results(result, out)
     if not args.no_plot:
         n_runs = max(c.runs for c in result.curves)

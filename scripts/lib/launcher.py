@@ -51,12 +51,14 @@ def _interrupt(signum, _frame) -> None:
     raise KeyboardInterrupt(f"signal {signum}")
 
 
-def stop_nodes_on_sigterm() -> None:
+def interrupt_on_sigterm() -> None:
     """Make SIGTERM raise KeyboardInterrupt in this script, as SIGINT does.
 
-    SIGTERM's default action ends the script at once, without its ``finally`` blocks, and the
-    nodes it started would go on running, orphaned. Installed only from the main thread and
-    only where SIGTERM still has its default action (a script with its own handler keeps it).
+    SIGTERM's default action ends the script at once, without its ``finally`` blocks, and what
+    it started would go on running, orphaned: the nodes of a :class:`Launch`, an experiment's
+    worker processes (joblib terminates them when the interrupt reaches it). Installed only
+    from the main thread and only where SIGTERM still has its default action (a script with its
+    own handler keeps it).
     """
     if threading.current_thread() is not threading.main_thread():
         return
@@ -77,7 +79,7 @@ class Launch:
     def start(self, key: str, extra: Sequence[str] = ()) -> subprocess.Popen:
         """Start node ``key`` (see :data:`NODES`) with ``extra`` ROS arguments."""
         package, executable, _name = NODES[key]
-        stop_nodes_on_sigterm()
+        interrupt_on_sigterm()
         self.log_dir.mkdir(parents=True, exist_ok=True)
         ros_args = ["--ros-args", "--params-file", str(self.params or default_params())]
         if self.namespace:

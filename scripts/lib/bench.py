@@ -889,8 +889,13 @@ def _memory_rows(args, sizes, batched: bool) -> dict:
         queue = ctx.Queue()
         proc = ctx.Process(target=_memory_child, args=(n, args.seed, batched, queue))
         proc.start()
-        row = queue.get(timeout=900)
-        proc.join()
+        row = None
+        try:
+            row = queue.get(timeout=900)
+        finally:  # interrupted (Ctrl-C, SIGTERM) or timed out: the child ends with the bench
+            if row is None:
+                proc.terminate()
+            proc.join()
         rows.append(row)
         say(
             f"[memory{'' if batched else ' one-shot'}] {row[0]:5d} trajectories ({row[3]} FQI "

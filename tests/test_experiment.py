@@ -57,7 +57,7 @@ def _fake_method(world, budget, eval_every, seed, options):
 
 # -------------------------------------------------------------------------------- registries
 @pytest.mark.parametrize(
-    "name", ["fig2a", "fig2b", "fig2b-long", "fig2c", "fig2d", "fig3", "quick"]
+    "name", ["fig2a", "fig2b", "fig2b-long", "fig2c", "fig2d", "fig2d-long", "fig3", "quick"]
 )
 def test_presets_resolve(name):
     spec = ex.get_preset(name)
@@ -76,8 +76,9 @@ def test_paper_presets_settings():
     assert len({e for _, e in ex.get_preset("fig3").curves}) >= 5
 
 
-def test_long_gw47_preset_extends_fig2b():
-    base, long = ex.get_preset("fig2b"), ex.get_preset("fig2b-long")
+@pytest.mark.parametrize("name", ["fig2b", "fig2d"])
+def test_long_gw47_presets_extend_the_papers(name):
+    base, long = ex.get_preset(name), ex.get_preset(f"{name}-long")
     assert (long.world, long.curves, long.seed, long.options) == (
         base.world,
         base.curves,

@@ -791,14 +791,13 @@ register_preset(
         "description": "Figure 2(b): GW-47, goal-directed (eps 0.2) vs regular",
     },
 )
+# Figure 2(b) and (d) run on to 2000 trajectories (40 runs, Figure 3's number): on our GW-47
+# little is learned by 600 (EXPERIMENTS.md).
+_LONG = {"world": "gw47", "budget": 2000, "eval_every": 100, "seed": 0, "runs": 40}
 register_preset(
     "fig2b-long",
     {
-        "world": "gw47",
-        "budget": 2000,
-        "eval_every": 100,
-        "seed": 0,
-        "runs": 40,
+        **_LONG,
         "curves": [("adaptive", 0.2), ("regular", None)],
         "description": "Figure 2(b) extended: GW-47, goal-directed (eps 0.2) vs regular, "
         "to 2000 trajectories",
@@ -822,6 +821,15 @@ register_preset(
         "runs": 100,
         "curves": [("adaptive", 0.5), ("adaptive", 0.2), ("regular", None)],
         "description": "Figure 2(d): GW-47, eps 0.5 vs eps 0.2 vs regular",
+    },
+)
+register_preset(
+    "fig2d-long",
+    {
+        **_LONG,
+        "curves": [("adaptive", 0.5), ("adaptive", 0.2), ("regular", None)],
+        "description": "Figure 2(d) extended: GW-47, eps 0.5 vs eps 0.2 vs regular, "
+        "to 2000 trajectories",
     },
 )
 register_preset(

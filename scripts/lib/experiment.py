@@ -390,7 +390,8 @@ def main(argv: list[str] | None = None) -> int:
                     on_result=save,
                     reuse=reuse,
                 )
-            except KeyboardInterrupt:  # Ctrl-C or SIGTERM; joblib has ended its workers
+            except KeyboardInterrupt:  # Ctrl-C or SIGTERM: joblib has ended its workers (a
+                # Dask client releases its tasks as it closes)
                 print(
                     f"\nscripts/experiment: interrupted; {saved} finished run(s) are in "
                     f"{out / 'partial.csv'} (continue with --reuse {out})",

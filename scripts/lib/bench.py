@@ -360,8 +360,7 @@ def _angle(A: np.ndarray, B: np.ndarray, k: int) -> float:
 
 def _brand_on_learned_data(pomdp, n: int, seed: int) -> dict:
     """Brand's angle at the end of one goal-directed learning run (the learner's own data)."""
-    import scipy.sparse.linalg as spla
-
+    from gdpsr_agent.brand_svd import IncrementalSVD
     from gdpsr_agent.learner import GoalDirectedLearner, run_learning
 
     learner = GoalDirectedLearner(pomdp.n_actions, pomdp.n_observations, epsilon=0.2)
@@ -369,9 +368,11 @@ def _brand_on_learned_data(pomdp, n: int, seed: int) -> dict:
     tpsr = learner.tpsr_
     k = tpsr.rank
     P = tpsr.statistics_.p_th()
-    u, s, _ = spla.svds(P, k=k + tpsr.extra_rank, random_state=0)
-    order = np.argsort(s)[::-1]
-    u, s = u[:, order], s[order]
+    exact = IncrementalSVD(k + tpsr.extra_rank)  # the fresh SVD svd_update=recompute takes
+    exact.add_rows(P.shape[0])
+    exact.add_columns(P.shape[1])
+    exact.recompute(P)
+    u, s = exact.U, exact.S
     return {
         "seed": seed,
         "shape": list(P.shape),

@@ -88,6 +88,24 @@ def test_long_gw47_presets_extend_the_papers(name):
     assert long.budget > base.budget and long.budget % long.eval_every == 0
 
 
+_COMMITTED = sorted(
+    p.name for p in (ROOT / "docs" / "results").iterdir() if p.name in ex.presets()
+)
+
+
+@pytest.mark.parametrize("name", _COMMITTED)
+def test_committed_results_are_what_their_preset_reruns(name):
+    # EXPERIMENTS.md reproduces docs/results/NAME with `--preset NAME`: the folder must be that
+    # experiment (reusable_runs refuses another world, budget, period, seed or options) and hold
+    # every run of every curve the preset runs, each to the preset's budget.
+    spec = ex.get_preset(name)
+    runs = ex.reusable_runs(spec, ROOT / "docs" / "results" / name)
+    assert sorted({(r.method, r.epsilon) for r in runs}) == sorted(set(spec.curves))
+    assert len(runs) == spec.runs * len(spec.curves)
+    assert {r.run for r in runs} == set(range(spec.runs))
+    assert all(r.points[-1][0] == spec.budget for r in runs)
+
+
 def test_get_preset_returns_a_copy():
     spec = ex.get_preset("fig2a")
     spec.curves.append(("adaptive", 0.9))

@@ -23,7 +23,7 @@ Methods (``fn(world, budget, eval_every, seed, options)``, see the experiment mo
   (``to_arrays`` / ``from_arrays``); ``transfer-window`` plans on the last ``transfer_window``
   trajectories only (the model keeps everything, the Q-function forgets the old rewards).
 
-Presets: ``rivals``, ``nonstationary``, ``apprenticeship``, ``customisation`` (modest scale; see
+Presets: ``rivals``, ``nonstationary``, ``apprenticeship``, ``customisation`` (40 runs; see
 ``EXPERIMENTS.md``). ``python -m gdpsr_agent.beyond figure PRESET RUN_DIR PNG`` redraws
 a run folder of ``scripts/experiment`` with what the generic plot lacks (the change, the
 optimum after it, the target world's optimum, the expert).
@@ -279,9 +279,9 @@ register_preset(
     "rivals",
     {
         "world": "gw25",
-        "budget": 300,
+        "budget": 600,
         "eval_every": 50,
-        "runs": 5,
+        "runs": 40,
         "seed": 0,
         "curves": [
             ("adaptive", 0.2),
@@ -301,7 +301,7 @@ register_preset(
         "world": "gw25",
         "budget": 600,
         "eval_every": 50,
-        "runs": 4,
+        "runs": 40,
         "seed": 0,
         "curves": [
             ("ns-lambda-1", 0.2),
@@ -320,7 +320,7 @@ register_preset(
         "world": "gw25",
         "budget": 300,
         "eval_every": 50,
-        "runs": 5,
+        "runs": 40,
         "seed": 0,
         "curves": [("adaptive", 0.2), ("apprentice", 0.2), ("expert", None)],
         "options": {"expert_noise": 0.3},
@@ -334,7 +334,7 @@ register_preset(
         "world": "gw25",
         "budget": 300,
         "eval_every": 50,
-        "runs": 5,
+        "runs": 40,
         "seed": 0,
         "curves": [("scratch", 0.2), ("transfer", 0.2), ("transfer-window", 0.2)],
         "options": {"target": _MOVED_GOAL, "source_budget": 300, "transfer_window": 100},

@@ -17,7 +17,15 @@ export CMAKE_PREFIX_PATH="$_gdpsr_root/.venv${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_
 # shellcheck disable=SC1091
 source "$_gdpsr_root/install/setup.bash"
 [[ "$_gdpsr_opts" == *u* ]] && set -u
+# The one place the import path is set: the Python packages come from the source tree (the code
+# the installed nodes run, without a rebuild after an edit; worker processes inherit it), the
+# generated gdpsr_msgs from install/.
+_gdpsr_src="$_gdpsr_root/src/gdpsr_agent:$_gdpsr_root/src/gdpsr_env"
+case ":${PYTHONPATH:-}:" in
+  *":$_gdpsr_src:"*) ;;
+  *) export PYTHONPATH="$_gdpsr_src${PYTHONPATH:+:$PYTHONPATH}" ;;
+esac
 # DDS stays on loopback unless the user chose otherwise.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export GDPSR_ROOT="$_gdpsr_root"
-unset _gdpsr_root _gdpsr_opts
+unset _gdpsr_root _gdpsr_opts _gdpsr_src

@@ -272,7 +272,7 @@ def test_a_completed_trajectory_wakes_the_learning_thread(monkeypatch):
 
     import rclpy
 
-    from gdpsr_agent import agent_node as an
+    from gdpsr_agent.ros import agent_node as an
     from gdpsr_msgs.srv import DescribeEnv
 
     monkeypatch.setattr(an, "LEARN_POLL_SECONDS", 60.0)

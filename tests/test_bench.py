@@ -8,14 +8,13 @@ import sys
 
 import numpy as np
 import pytest
-from rosutil import ROOT
 
 
 def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
     out = tmp_path / "BENCH.md"
     r = subprocess.run(
         [
-            sys.executable, str(ROOT / "scripts" / "lib" / "bench.py"),
+            sys.executable, "-m", "gdpsr_agent.lab.bench",
             "--only", "split", "fqi", "brand", "memory", "memory_oneshot",
             "--fqi-trajectories", "110", "--fqi-repeats", "2", "--fqi-episodes", "20",
             "--split-budget", "120", "--brand-trajectories", "150", "--brand-extra", "10",
@@ -104,7 +103,7 @@ def test_fig2_reports_a_whole_measured_figure(tmp_path):
     out = tmp_path / "BENCH.md"
     r = subprocess.run(
         [
-            sys.executable, str(ROOT / "scripts" / "lib" / "bench.py"), "--only", "fig2",
+            sys.executable, "-m", "gdpsr_agent.lab.bench", "--only", "fig2",
             "--fig2-from", str(runs), "--fig2-full", str(runs / "fig2-gw25"),
             str(runs / "fig2-gw47"), "--out", str(out), "--out-dir", str(tmp_path / "b"),
         ],
@@ -124,7 +123,7 @@ def test_bench_times_the_ros_run_and_its_replay_on_the_same_trajectories(tmp_pat
     out = tmp_path / "BENCH.md"
     r = subprocess.run(
         [
-            sys.executable, str(ROOT / "scripts" / "lib" / "bench.py"), "--only", "ros",
+            sys.executable, "-m", "gdpsr_agent.lab.bench", "--only", "ros",
             "--ros-budget", "40", "--ros-repeats", "2",
             "--out", str(out), "--out-dir", str(tmp_path / "runs"),
         ],

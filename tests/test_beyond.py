@@ -3,8 +3,8 @@ import json
 import numpy as np
 import pytest
 
-from gdpsr_agent import experiment as ex
-from gdpsr_agent.beyond import first_reaching, plot_figure, world_variant
+from gdpsr_agent.lab import registry as ex
+from gdpsr_agent.lab.beyond import first_reaching, plot_figure, world_variant
 from gdpsr_agent.learner import GoalDirectedLearner, run_learning
 from gdpsr_env.gridworld import make_gridworld, parse_map
 from gdpsr_env.worlds import load_world

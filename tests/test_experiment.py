@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from rosutil import ROOT
 
-from gdpsr_agent import experiment as ex
+from gdpsr_agent.lab import registry as ex
 
 TINY = {"learner": {"fqi_iterations": 5, "n_estimators": 5}, "n_eval": 20}
 
@@ -221,7 +221,8 @@ def test_cli_smoke(tmp_path):
     r = subprocess.run(
         [
             sys.executable,
-            str(ROOT / "scripts" / "lib" / "experiment.py"),
+            "-m",
+            "gdpsr_agent.lab.experiment",
             "--preset",
             "quick",
             "--runs",
@@ -254,11 +255,8 @@ def test_cli_smoke(tmp_path):
 
 
 def test_cli_modes_times_epsilons(tmp_path):
-    sys.path.insert(0, str(ROOT / "scripts" / "lib"))
-    try:
-        import experiment as cli  # scripts/lib/experiment.py
-    finally:
-        sys.path.remove(str(ROOT / "scripts" / "lib"))
+    from gdpsr_agent.lab import experiment as cli
+
     args = cli.parse_args(
         [
             "--mode",
@@ -281,11 +279,8 @@ def test_cli_modes_times_epsilons(tmp_path):
 
 
 def test_cli_set_gives_learner_arguments(tmp_path):
-    sys.path.insert(0, str(ROOT / "scripts" / "lib"))
-    try:
-        import experiment as cli  # scripts/lib/experiment.py
-    finally:
-        sys.path.remove(str(ROOT / "scripts" / "lib"))
+    from gdpsr_agent.lab import experiment as cli
+
     args = ["--preset", "fig2c", "--fqi-iterations", "7"]
     args += ["--set", "svd_update=recompute", "--set", "fqi_window=none", "--set", "tol=0.01"]
     spec = cli.build_spec(cli.parse_args(args))
@@ -350,7 +345,8 @@ def test_cli_aggregates_existing_csv(tiny_result, tmp_path):
     r = subprocess.run(
         [
             sys.executable,
-            str(ROOT / "scripts" / "lib" / "experiment.py"),
+            "-m",
+            "gdpsr_agent.lab.experiment",
             "--world",
             "gw25",
             "--mode",
@@ -421,7 +417,7 @@ def test_cli_reuse_continues_into_the_same_folder(tmp_path):
                 "5", "--n-eval", "20", "--quiet", "--no-plot", "--out", str(out),
                 *extra]  # fmt: skip
         return subprocess.run(
-            [sys.executable, str(ROOT / "scripts" / "lib" / "experiment.py"), *args],
+            [sys.executable, "-m", "gdpsr_agent.lab.experiment", *args],
             capture_output=True,
             text=True,
             env=env,
@@ -460,7 +456,7 @@ def test_cli_sigterm_ends_the_workers_and_keeps_the_finished_runs(tmp_path):
             "--out", str(out)]  # fmt: skip
     with open(log, "w") as stderr:  # a file, not a pipe: orphaned workers would hold a pipe
         proc = subprocess.Popen(
-            [sys.executable, str(ROOT / "scripts" / "lib" / "experiment.py"), *args],
+            [sys.executable, "-m", "gdpsr_agent.lab.experiment", *args],
             stdout=subprocess.DEVNULL,
             stderr=stderr,
             env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"},
@@ -505,7 +501,7 @@ def test_cli_through_ros_runs_the_nodes(tmp_path):
             "--budget", "110", "--eval-every", "10", "--fqi-iterations", "3", "--n-eval", "20",
             "--through-ros", "--quiet", "--out", str(out)]  # fmt: skip
     r = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "lib" / "experiment.py"), *args],
+        [sys.executable, "-m", "gdpsr_agent.lab.experiment", *args],
         capture_output=True,
         text=True,
         env=env,

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from gdpsr_agent.experts import (
+from gdpsr_agent.lab.experts import (
     CSV_HEADER,
     MDPExpert,
     TrajectoryExpert,

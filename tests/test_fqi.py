@@ -299,7 +299,7 @@ def test_acting_imports_no_scikit_learn():
 
     code = (
         "import sys, numpy as np\n"
-        "import gdpsr_agent.session, gdpsr_agent.agent_node, gdpsr_agent.runner_node\n"
+        "import gdpsr_agent.session, gdpsr_agent.ros.agent_node, gdpsr_agent.ros.runner_node\n"
         "from gdpsr_agent.fqi import FittedQIteration, import_trees\n"
         "assert 'sklearn' not in sys.modules, 'imported at start'\n"
         "import_trees()\n"

@@ -11,7 +11,7 @@ from gdpsr_env.gridworld import (
     shortest_path_length,
     wall_code,
 )
-from gdpsr_env.worlds import WORLDS_DIR, builtin_worlds, load_world
+from gdpsr_env.worlds import WORLDS_DIR, builtin_worlds, load_world, world_path
 
 N, E, S, W = range(4)
 
@@ -146,7 +146,7 @@ def test_goal_override_and_errors(gw25):
 
 
 def test_load_world_options_and_errors(tmp_path):
-    assert builtin_worlds() == ["gw25", "gw47", "tiger"]
+    assert builtin_worlds() == ["gw25", "gw47", "psrtoolbox52", "tiger"]
     p = load_world("gw25", max_steps=20, success_prob=0.9)
     assert p.max_steps == 20
     start = p.state_names.index("r5c1")
@@ -162,3 +162,20 @@ def test_load_world_options_and_errors(tmp_path):
     bad.write_text("S.?G\n")
     with pytest.raises(ValueError, match=r"bad.map: line 1, column 3"):
         load_world(bad)
+
+
+def test_comment_lines_are_ignored_and_keep_line_numbers():
+    grid = parse_map("; a comment\n  ; another\nS.G\n")
+    assert (grid.rows, grid.cols, grid.start, grid.goal) == (1, 3, (0, 0), (0, 2))
+    with pytest.raises(ValueError, match="line 3, column 2"):
+        parse_map("; a comment\n\nS?G\n")
+
+
+def test_psrtoolbox_world_is_the_peer_gridworld():
+    """PSRToolbox's GridWorld: 52 free cells, and its MDP optimum within 11 steps is 0.908."""
+    from gdpsr_env.oracle import mdp_success
+
+    world = load_world("psrtoolbox52")
+    grid = load_map(world_path("psrtoolbox52"))
+    assert len(grid.cells) == 52 and world.n_observations == 16
+    assert mdp_success(world).value == pytest.approx(0.908, abs=5e-4)

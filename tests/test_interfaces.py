@@ -133,9 +133,9 @@ def test_nodes_add_no_qos_event_handlers_to_the_wait_set():
     import rclpy
     from rclpy.event_handler import EventHandler
 
-    from gdpsr_agent.agent_node import AgentNode
-    from gdpsr_agent.runner_node import PolicyRunnerNode
-    from gdpsr_env.env_node import EnvNode
+    from gdpsr_agent.ros.agent_node import AgentNode
+    from gdpsr_agent.ros.runner_node import PolicyRunnerNode
+    from gdpsr_env.ros.env_node import EnvNode
 
     def handlers(node) -> int:
         return sum(isinstance(w, EventHandler) for w in node.waitables)

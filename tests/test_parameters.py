@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import inspect
-import sys
 
 import yaml
 from rosutil import ROOT
 
-from gdpsr_agent.agent_node import PARAMS
 from gdpsr_agent.learner import GoalDirectedLearner
+from gdpsr_agent.ros.agent_node import PARAMS
 
 
 def test_defaults_file_lists_every_agent_parameter_with_its_default():
@@ -20,11 +19,8 @@ def test_defaults_file_lists_every_agent_parameter_with_its_default():
 
 
 def test_learner_arguments_are_agent_parameters_with_the_learners_defaults():
-    sys.path.insert(0, str(ROOT / "scripts" / "lib"))
-    try:
-        from relearn import LEARNER_PARAMS  # agent parameter -> learner argument
-    finally:
-        sys.path.remove(str(ROOT / "scripts" / "lib"))
+    from gdpsr_agent.lab.relearn import LEARNER_PARAMS  # agent parameter -> learner argument
+
     specs = {spec.name: spec for spec in PARAMS}
     signature = inspect.signature(GoalDirectedLearner).parameters
     # Every learner argument but the world's sizes and the window (a preset option of the

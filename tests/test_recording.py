@@ -301,7 +301,6 @@ def test_extra_topics_with_their_own_schema(tmp_path):
 
 
 def test_relearn_offline_from_a_bag_alone(tmp_path, capsys):
-    import importlib.util
     import json
 
     from gdpsr_agent.checkpoint import load_checkpoint
@@ -318,11 +317,8 @@ def test_relearn_offline_from_a_bag_alone(tmp_path, capsys):
     ) as w:
         for i, t in enumerate(trajectories):
             w.write_trajectory(trajectory_messages(t, i + 1, 10**9 * (i + 1)))
-    spec = importlib.util.spec_from_file_location(
-        "relearn", str(__import__("pathlib").Path(__file__).parents[1] / "scripts/lib/relearn.py")
-    )
-    relearn = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(relearn)
+    from gdpsr_agent.lab import relearn
+
     code = relearn.main(
         [str(tmp_path / "bag"), "--out", str(tmp_path / "ck"), "--eval-episodes", "20", "--json"]
     )

@@ -1,6 +1,12 @@
 import numpy as np
 import pytest
 
+from gdpsr_agent.lab.rivals import (
+    BeliefFeatures,
+    FeatureFQILearner,
+    WindowFeatures,
+    make_rival,
+)
 from gdpsr_agent.learner import (
     GoalDirectedLearner,
     build_transitions,
@@ -8,12 +14,6 @@ from gdpsr_agent.learner import (
     sample_trajectories,
 )
 from gdpsr_agent.policies import EpsilonGreedyPolicy, UniformRandomPolicy
-from gdpsr_agent.rivals import (
-    BeliefFeatures,
-    FeatureFQILearner,
-    WindowFeatures,
-    make_rival,
-)
 from gdpsr_agent.trajectory import Trajectory, pack
 from gdpsr_env.gridworld import make_gridworld, parse_map
 from gdpsr_env.worlds import load_world

@@ -118,9 +118,8 @@ def test_every_entry_script_sources_env_sh(script):
 
 LAUNCHING_SCRIPT = """
 import sys, time
-sys.path.insert(0, sys.argv[1])
-from launcher import Launch
-launch = Launch(__import__("pathlib").Path(sys.argv[2]))
+from gdpsr_agent.tools.launch import Launch
+launch = Launch(__import__("pathlib").Path(sys.argv[1]))
 try:
     print(launch.start("env").pid, flush=True)
     while True:
@@ -138,7 +137,7 @@ def test_a_script_sent_sigterm_stops_the_nodes_it_launched(tmp_path):
     import time
 
     script = subprocess.Popen(
-        [sys.executable, "-c", LAUNCHING_SCRIPT, str(ROOT / "scripts" / "lib"), str(tmp_path)],
+        [sys.executable, "-c", LAUNCHING_SCRIPT, str(tmp_path)],
         stdout=subprocess.PIPE,
         text=True,
     )

@@ -279,10 +279,8 @@ def test_agent_publishes_episode_markers_and_records_the_visuals(nodes, ros_cont
         import subprocess
         import sys
 
-        from rosutil import ROOT
-
         out = subprocess.run(
-            [sys.executable, str(ROOT / "scripts" / "lib" / "watch.py"), "--bag",
+            [sys.executable, "-m", "gdpsr_agent.tools.watch", "--bag",
              str(tmp_path / "run" / "bag")],
             capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL,
         )  # fmt: skip

@@ -14,8 +14,8 @@ from types import SimpleNamespace
 import pytest
 from rosutil import ROOT, wait_for
 
-sys.path.insert(0, str(ROOT / "scripts" / "lib"))
-import watch  # noqa: E402
+from gdpsr_agent.recording import typestore
+from gdpsr_agent.tools import watch
 
 WATCH = ROOT / "scripts" / "watch"
 EVALS = [(100, 0.25), (150, 0.5), (200, 0.75)]
@@ -98,7 +98,7 @@ def test_render_is_plain_text_of_the_statuses():
 def write_bag(path: Path) -> None:
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    store = watch._typestore()
+    store = typestore()
     types = store.types
     Header, Time = types["std_msgs/msg/Header"], types["builtin_interfaces/msg/Time"]
 
@@ -128,7 +128,7 @@ def test_watch_replays_a_recorded_bag_without_a_terminal(tmp_path):
     bag = tmp_path / "bag"
     write_bag(bag)
     out = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "lib" / "watch.py"), "--bag", str(bag),
+        [sys.executable, "-m", "gdpsr_agent.tools.watch", "--bag", str(bag),
          "--frames", "2"],
         capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL,
     )  # fmt: skip
@@ -142,7 +142,7 @@ def test_watch_replays_a_recorded_bag_without_a_terminal(tmp_path):
     with Writer(empty, version=9, storage_plugin=StoragePlugin.MCAP):
         pass
     out = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "lib" / "watch.py"), "--bag", str(empty)],
+        [sys.executable, "-m", "gdpsr_agent.tools.watch", "--bag", str(empty)],
         capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert out.returncode == 1 and "no learning_status" in out.stderr

@@ -21,8 +21,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "agent_node = gdpsr_agent.agent_node:main",
-            "policy_runner = gdpsr_agent.runner_node:main",
+            "agent_node = gdpsr_agent.ros.agent_node:main",
+            "policy_runner = gdpsr_agent.ros.runner_node:main",
         ],
     },
 )

@@ -22,7 +22,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "env_node = gdpsr_env.env_node:main",
+            "env_node = gdpsr_env.ros.env_node:main",
         ],
     },
 )

@@ -38,7 +38,7 @@ __all__ = [
 
 _MODES = ("adaptive", "regular")
 #: The planning (fitted Q iteration) keyword arguments of GoalDirectedLearner; the
-#: history-based rivals (:mod:`gdpsr_agent.rivals`) take the same ones.
+#: history-based rivals (:mod:`gdpsr_agent.lab.rivals`) take the same ones.
 FQI_PARAM_NAMES = (
     "gamma",
     "fqi_iterations",
@@ -151,7 +151,7 @@ def fit_q_function(
     """Filter ``trajectories`` with ``model`` and run fitted Q iteration on the tuples.
 
     The planning step shared by the TPSR learner and the history-based rivals
-    (:mod:`gdpsr_agent.rivals`): only the state filter differs.
+    (:mod:`gdpsr_agent.lab.rivals`): only the state filter differs.
 
     Parameters
     ----------
@@ -800,7 +800,7 @@ def run_learning(
     first_sampler : callable, optional
         ``first_sampler(world, n, rng) -> list of Trajectory`` samples the first iteration
         instead of the learner's behaviour policy (apprenticeship: an expert's trajectories,
-        see :mod:`gdpsr_agent.experts`); later iterations use the learner's policy.
+        see :mod:`gdpsr_agent.lab.experts`); later iterations use the learner's policy.
     world_changes : mapping of int to POMDP or str, optional
         Non-stationary world: ``{n: world}`` replaces the world (sampling and evaluation) once
         ``n`` trajectories have been sampled, i.e. from trajectory ``n + 1`` on, as the env

@@ -51,9 +51,12 @@ __all__ = [
     "OBSERVATION_TYPE",
     "BagContents",
     "BagError",
+    "BagMessage",
     "BagWriter",
     "message_definition",
     "read_bag",
+    "read_messages",
+    "typestore",
     "trajectory_messages",
 ]
 
@@ -501,6 +504,48 @@ def read_bag(path: str | os.PathLike) -> BagContents:
         files=list(meta["files"]),
         unfinished=[n for n, f in zip(meta["files"], finished, strict=True) if not f],
     )
+
+
+@dataclass(frozen=True)
+class BagMessage:
+    """One recorded message: its topic, recording time (ns since the epoch) and content."""
+
+    topic: str
+    log_time_ns: int
+    message: Any
+
+
+def typestore() -> Any:
+    """A ``rosbags`` type store of ROS 2 Jazzy's messages plus every ``gdpsr_msgs`` message."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types: dict[str, Any] = {}
+    for msg in sorted(_find_msg_file("gdpsr_msgs", "Action").parent.glob("*.msg")):
+        types.update(get_types_from_msg(msg.read_text(), f"gdpsr_msgs/msg/{msg.stem}"))
+    store.register(types)
+    return store
+
+
+def read_messages(
+    path: str | os.PathLike, topics: Iterable[str] | None = None
+) -> list[BagMessage]:
+    """Decode the messages on ``topics`` (every topic when None) of any rosbag2 folder.
+
+    Unlike :func:`read_bag`, which checks a gdpsr recording and returns its trajectories, this
+    reads whatever a bag holds (MCAP or SQLite 3 storage, any recorder) through ``rosbags``,
+    with the ``gdpsr_msgs`` definitions registered, in recording order.
+    """
+    from rosbags.highlevel import AnyReader
+
+    store = typestore()
+    wanted = None if topics is None else set(topics)
+    out: list[BagMessage] = []
+    with AnyReader([Path(path)], default_typestore=store) as reader:
+        conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+        for conn, t_ns, raw in reader.messages(connections=conns):
+            out.append(BagMessage(conn.topic, int(t_ns), reader.deserialize(raw, conn.msgtype)))
+    return out
 
 
 # --------------------------------------------------------------------------------- writing

@@ -1,0 +1,6 @@
+"""gdpsr_env: partially observable worlds, their exact oracle and the env node.
+
+Gridworld maps and ``.pomdp`` files, the oracle, a Gymnasium wrapper: the top level is ROS-free
+(numpy only). ``ros`` holds the env node and the ROS adapters every gdpsr node shares, and is
+the only part that imports rclpy.
+"""

@@ -2,7 +2,8 @@
 
 Map format: one character per cell, ``#`` wall, ``.`` free, ``S`` start, ``G`` goal (exactly one
 of each). Lines may have different lengths and the border may be left out: everything outside
-the drawing is wall. Trailing whitespace and blank lines before and after the drawing are ignored.
+the drawing is wall. Trailing whitespace and blank lines before and after the drawing are ignored,
+and so are comment lines, whose first non-blank character is ``;`` (write them above the drawing).
 
 The agent senses the walls around the cell it lands in: a 4-bit code with N=1, E=2, S=4, W=8
 (bit set = wall in that direction), i.e. 16 observations, named by 4-character strings such as
@@ -111,7 +112,8 @@ def parse_map(text: str) -> GridMap:
 
     """
     raw = text.splitlines()
-    lines = [line.rstrip() for line in raw]
+    # Comment lines (``;`` first) are blanked, not dropped, so errors keep the file's line numbers.
+    lines = ["" if line.lstrip().startswith(";") else line.rstrip() for line in raw]
     first = next((i for i, line in enumerate(lines) if line), None)
     if first is None:
         raise ValueError("the map is empty")

@@ -12,7 +12,12 @@ __all__ = ["WORLDS_DIR", "builtin_worlds", "load_world", "world_path"]
 
 #: Folder of the builtin worlds (installed as package data).
 WORLDS_DIR = Path(__file__).parent / "worlds"
-_BUILTIN = {"gw25": "gw25.map", "gw47": "gw47.map", "tiger": "tiger.pomdp"}
+_BUILTIN = {
+    "gw25": "gw25.map",
+    "gw47": "gw47.map",
+    "psrtoolbox52": "psrtoolbox52.map",
+    "tiger": "tiger.pomdp",
+}
 _MAP_SUFFIXES = (".map", ".txt")
 #: Step limit of ``.pomdp`` worlds when none is given (the format has none).
 DEFAULT_POMDP_STEPS = 100

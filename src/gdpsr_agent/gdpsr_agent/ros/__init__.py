@@ -1,1 +1,5 @@
-"""ROS 2 message conversions of gdpsr_agent (no rclpy needed; message types only)."""
+"""The gdpsr_agent nodes and their ROS adapters.
+
+The agent node, the policy runner and what they share: the only layer of the package that
+imports rclpy. See the package docstring for the layers.
+"""

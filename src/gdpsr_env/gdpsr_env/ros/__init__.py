@@ -1,4 +1,5 @@
-"""ROS 2 adapters shared by the gdpsr nodes.
+"""The env node and the ROS 2 adapters shared by every gdpsr node.
 
-With the ``*_node.py`` modules, the only place that imports rclpy.
+Interface names and QoS, parameters, the dedicated lockstep reader, CDR wire packing, visuals
+and the topic tool: the only part of gdpsr_env that imports rclpy.
 """

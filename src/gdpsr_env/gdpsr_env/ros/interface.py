@@ -1,4 +1,4 @@
-"""Names and QoS of the gdpsr interface contract (DESIGN.md section 4), shared by every node.
+"""Names and QoS of the gdpsr interface contract (docs/design.md, "Interface"), used by every node.
 
 Names are relative, so a namespace (``--ros-args -r __ns:=/robot1``) moves everything.
 """

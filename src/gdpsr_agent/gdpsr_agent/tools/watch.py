@@ -37,7 +37,8 @@ from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
 
-ROOT = Path(__file__).resolve().parents[2]
+from gdpsr_agent.recording import read_messages
+
 #: Block characters of the sparklines, lowest first.
 BLOCKS = "▁▂▃▄▅▆▇█"
 LEARNING_STATUS_TOPIC = "learning_status"
@@ -206,41 +207,19 @@ class History:
 
 
 # ---- bags -------------------------------------------------------------------------------------
-def _typestore() -> Any:
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+def read_statuses(path: str | Path, namespace: str = "") -> list[tuple[str, Any]]:
+    """The statuses of a recorded rosbag2 folder, ``("learning" | "env", message)`` pairs.
 
-    store = get_typestore(Stores.ROS2_JAZZY)
-    types: dict[str, Any] = {}
-    for path in sorted((ROOT / "src" / "gdpsr_msgs" / "msg").glob("*.msg")):
-        types.update(get_types_from_msg(path.read_text(), f"gdpsr_msgs/msg/{path.stem}"))
-    store.register(types)
-    return store
-
-
-def read_bag(path: str | Path, namespace: str = "") -> list[tuple[str, Any]]:
-    """Read the statuses of a recorded rosbag2 folder (mcap or sqlite3 storage).
-
-    Returns ``("learning" | "env", message)`` pairs in recording order.
+    In recording order.
     """
-    from rosbags.highlevel import AnyReader
-
     ns = namespace.rstrip("/")
     wanted = {f"{ns}/{LEARNING_STATUS_TOPIC}": "learning", f"{ns}/{ENV_STATUS_TOPIC}": "env"}
-    events: list[tuple[str, Any]] = []
-    with AnyReader([Path(path)], default_typestore=_typestore()) as reader:
-        conns = [c for c in reader.connections if c.topic in wanted]
-        for conn, _t, raw in reader.messages(connections=conns):
-            events.append((wanted[conn.topic], reader.deserialize(raw, conn.msgtype)))
-    return events
+    return [(wanted[m.topic], m.message) for m in read_messages(path, wanted)]
 
 
 def first_message_ns(path: str | Path, topic: str) -> int | None:
     """Recording time (ns since the epoch) of the first message on ``topic`` in a bag."""
-    from rosbags.highlevel import AnyReader
-
-    with AnyReader([Path(path)], default_typestore=_typestore()) as reader:
-        conns = [c for c in reader.connections if c.topic == topic]
-        return next((t for _c, t, _raw in reader.messages(connections=conns)), None)
+    return next((m.log_time_ns for m in read_messages(path, [topic])), None)
 
 
 def replay(events: Sequence[tuple[str, Any]], upto: int) -> tuple[list[Any], Any | None]:
@@ -359,7 +338,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 def run_bag(args: argparse.Namespace) -> int:
     """Render the last frame of a recorded bag, or ``--frames`` frames evenly along it."""
-    events = read_bag(args.bag, args.namespace)
+    events = read_statuses(args.bag, args.namespace)
     if not events:
         print(
             f"no {LEARNING_STATUS_TOPIC} or {ENV_STATUS_TOPIC} messages in {args.bag}",

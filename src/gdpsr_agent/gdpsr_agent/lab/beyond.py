@@ -1,19 +1,19 @@
 """Beyond the paper: methods and presets of ``scripts/experiment`` for issue 7.
 
-Imported by :mod:`gdpsr_agent.experiment` (guarded), so these register themselves:
+Imported by :mod:`gdpsr_agent.lab.registry` (guarded), so these register themselves:
 
 Methods (``fn(world, budget, eval_every, seed, options)``, see the experiment module):
 
 - ``rival-last-obs``, ``rival-window-1`` .. ``rival-window-3``, ``rival-belief``: fitted Q
-  iteration with the same Extra-Trees on other states (:mod:`gdpsr_agent.rivals`), goal-directed
-  (epsilon-greedy) like ``adaptive``.
+  iteration with the same Extra-Trees on other states (:mod:`gdpsr_agent.lab.rivals`),
+  goal-directed (epsilon-greedy) like ``adaptive``.
 - ``ns-lambda-<λ>`` (non-stationary world): the goal-directed learner with forgetting ``λ`` in
   the statistics and the SVD, and, for ``λ < 1``, FQI on the last
   ``window_factor * batch / (1 - λ)`` trajectories (the ones whose count weight ``λ^age`` is
   still above ``exp(-window_factor)``); ``ns-lambda-<λ>-all`` plans on all the data.
   Options ``change_at`` (trajectories) and ``world_after`` (``{"world": name, "goal": [r, c],
   "success_prob": p}``).
-- ``apprentice``: the first batch comes from :class:`~gdpsr_agent.experts.MDPExpert` (option
+- ``apprentice``: the first batch comes from :class:`~gdpsr_agent.lab.experts.MDPExpert` (option
   ``expert_noise``), a trajectory CSV (option ``expert_csv``) or a recorded bag
   (option ``expert_bag``); ``expert``: the expert's
   own success rate at every evaluation point (a reference line).
@@ -24,7 +24,7 @@ Methods (``fn(world, budget, eval_every, seed, options)``, see the experiment mo
   trajectories only (the model keeps everything, the Q-function forgets the old rewards).
 
 Presets: ``rivals``, ``nonstationary``, ``apprenticeship``, ``customisation`` (40 runs; see
-``EXPERIMENTS.md``). ``python -m gdpsr_agent.beyond figure PRESET RUN_DIR PNG`` redraws
+``EXPERIMENTS.md``). ``python -m gdpsr_agent.lab.beyond figure PRESET RUN_DIR PNG`` redraws
 a run folder of ``scripts/experiment`` with what the generic plot lacks (the change, the
 optimum after it, the target world's optimum, the expert).
 """
@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gdpsr_agent.experiment import register_method, register_preset
+from gdpsr_agent.lab.registry import register_method, register_preset
 from gdpsr_agent.learner import FQI_PARAM_NAMES
 
 __all__ = ["first_reaching", "plot_figure", "world_variant"]
@@ -98,8 +98,8 @@ def _goal_directed(world, learner_kwargs: dict, seed):
 # ------------------------------------------------------------------------------------- rivals
 def _rival_method(kind: str, window: int = 1):
     def method(world, budget, eval_every, seed, options):
+        from gdpsr_agent.lab.rivals import make_rival
         from gdpsr_agent.learner import run_learning
-        from gdpsr_agent.rivals import make_rival
 
         kwargs = _learner_kwargs(options)
         params = {k: kwargs[k] for k in (*FQI_PARAM_NAMES, "epsilon") if k in kwargs}
@@ -166,7 +166,7 @@ for _lam in (0.9, 0.8):
 
 # ------------------------------------------------------------------------------ apprenticeship
 def _expert(world, options: dict):
-    from gdpsr_agent.experts import MDPExpert, TrajectoryExpert
+    from gdpsr_agent.lab.experts import MDPExpert, TrajectoryExpert
 
     if options.get("expert_csv"):
         return TrajectoryExpert.from_csv(
@@ -196,7 +196,7 @@ def _apprentice_method(world, budget, eval_every, seed, options):
 
 def _expert_method(world, budget, eval_every, seed, options):
     """The expert's success on ``n_eval`` fresh episodes at every evaluation point."""
-    from gdpsr_agent.experts import MDPExpert
+    from gdpsr_agent.lab.experts import MDPExpert
 
     noise = float(options.get("expert_noise", 0.3))
     n_eval = int(options.get("n_eval", 100))
@@ -364,7 +364,7 @@ def plot_figure(preset: str, run_dir, png) -> dict:
 
     Returns the numbers quoted in ``EXPERIMENTS.md`` (oracles before/after, levels).
     """
-    from gdpsr_agent.plots import _pyplot, curve_label, finish_success_plot
+    from gdpsr_agent.lab.plots import _pyplot, curve_label, finish_success_plot
 
     run_dir = Path(run_dir)
     summary = json.loads((run_dir / "summary.json").read_text())
@@ -471,10 +471,10 @@ def plot_figure(preset: str, run_dir, png) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m gdpsr_agent.beyond figure PRESET RUN_DIR PNG``: redraw, print the facts."""
+    """``python -m gdpsr_agent.lab.beyond figure PRESET RUN_DIR PNG``: redraw, print the facts."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if len(argv) != 4 or argv[0] != "figure":
-        print("usage: python -m gdpsr_agent.beyond figure PRESET RUN_DIR PNG", file=sys.stderr)
+        print("usage: python -m gdpsr_agent.lab.beyond figure PRESET RUN_DIR PNG", file=sys.stderr)
         return 2
     facts = plot_figure(argv[1], argv[2], argv[3])
     print(

@@ -37,7 +37,7 @@ or a dict of its fields (``world``, ``curves`` as ``[(method, epsilon or None), 
 The built-in methods are ``"adaptive"`` and ``"regular"`` (both
 :func:`~gdpsr_agent.learner.run_learning`); the built-in presets are the paper's ``fig2a`` ..
 ``fig2d`` and ``fig3`` (see ``EXPERIMENTS.md`` for the settings assumed) and ``quick``. A module
-``gdpsr_agent.beyond``, if present, is imported at the end of this module so that its methods
+``gdpsr_agent.lab.beyond``, if present, is imported at the end of this module so that its methods
 and presets register themselves.
 
 Outputs
@@ -858,7 +858,7 @@ register_preset(
 )
 
 try:  # methods and presets of other modules register themselves on import
-    import gdpsr_agent.beyond  # noqa: F401
+    import gdpsr_agent.lab.beyond  # noqa: F401
 except ModuleNotFoundError as _error:  # absent: fine; present but broken: say so
-    if _error.name != "gdpsr_agent.beyond":
+    if _error.name != "gdpsr_agent.lab.beyond":
         raise

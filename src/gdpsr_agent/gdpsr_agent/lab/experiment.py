@@ -19,19 +19,9 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from launcher import ROOT, interrupt_on_sigterm  # noqa: E402
-
-# The core modules come from the source tree (the same code the nodes run once built), also in
-# worker processes, so an experiment needs no rebuild after an edit.
-_SRC = [str(ROOT / "src" / pkg) for pkg in ("gdpsr_env", "gdpsr_agent")]
-sys.path[:0] = [p for p in _SRC if p not in sys.path]
-os.environ["PYTHONPATH"] = os.pathsep.join(
-    [*_SRC, *filter(None, os.environ.get("PYTHONPATH", "").split(os.pathsep))]
-)
-
-from gdpsr_agent import experiment as ex  # noqa: E402
-from gdpsr_agent.plots import plot_curves, plot_epsilon_sweep  # noqa: E402
+from gdpsr_agent.lab import registry as ex
+from gdpsr_agent.lab.plots import plot_curves, plot_epsilon_sweep
+from gdpsr_agent.tools.launch import ROOT, interrupt_on_sigterm
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -137,8 +127,7 @@ def learner_overrides(items: list[str]) -> dict:
     A value is an int, a float, ``none`` (None) or else a string; an unknown name, or one that
     the experiment itself sets, exits with a message naming the allowed ones.
     """
-    from relearn import coerce
-
+    from gdpsr_agent.lab.relearn import coerce
     from gdpsr_agent.learner import GoalDirectedLearner
 
     allowed = sorted(set(GoalDirectedLearner(1, 1).get_params()) - set(_NOT_SETTABLE))
@@ -209,11 +198,10 @@ def ros_run(task: ex.RunTask, run_dir: Path, timeout: float = 3600.0) -> ex.RunR
     agent's bag afterwards. The nodes seed themselves from one integer (``seed + run``), so
     the run is the same learning loop as in-process but not the same random numbers.
     """
-    from demo import Watcher, write_params
-    from launcher import Launch
-    from watch import first_message_ns, read_bag, success_curve
-
     from gdpsr_agent.recording import ACTION_TOPIC
+    from gdpsr_agent.tools.demo import Watcher, write_params
+    from gdpsr_agent.tools.launch import Launch
+    from gdpsr_agent.tools.watch import first_message_ns, read_statuses, success_curve
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if (run_dir / "params.yaml").is_file():  # this run's folder from an earlier experiment:
@@ -255,7 +243,7 @@ def ros_run(task: ex.RunTask, run_dir: Path, timeout: float = 3600.0) -> ex.RunR
     # The evaluations from the agent's bag, which records every status it publishes: a
     # subscriber gets the ones published after discovery matched it (that can take seconds)
     # and only the latest of those before.
-    statuses = [m for kind, m in read_bag(run_dir / "bag") if kind == "learning"]
+    statuses = [m for kind, m in read_statuses(run_dir / "bag") if kind == "learning"]
     points = sorted(dict(success_curve(statuses)).items())
     elapsed = [seconds * n / task.budget for n, _ in points]
     result = ex.RunResult(

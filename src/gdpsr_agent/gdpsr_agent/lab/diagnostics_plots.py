@@ -12,7 +12,7 @@
 
 Command line (a small in-process run, then both plots)::
 
-    python -m gdpsr_agent.diagnostics_plots --world gw25 --budget 300 --out runs/diag
+    python -m gdpsr_agent.lab.diagnostics_plots --world gw25 --budget 300 --out runs/diag
 """
 
 from __future__ import annotations
@@ -357,7 +357,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from gdpsr_env.worlds import load_world
 
     p = argparse.ArgumentParser(
-        prog="python -m gdpsr_agent.diagnostics_plots", description=__doc__.split("\n")[0]
+        prog="python -m gdpsr_agent.lab.diagnostics_plots", description=__doc__.split("\n")[0]
     )
     p.add_argument("--world", default="gw25")
     p.add_argument("--budget", type=int, default=300, help="training trajectories")

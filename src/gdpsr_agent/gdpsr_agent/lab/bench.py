@@ -33,16 +33,9 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from launcher import ROOT, interrupt_on_sigterm  # noqa: E402
+import numpy as np
 
-_SRC = [str(ROOT / "src" / pkg) for pkg in ("gdpsr_env", "gdpsr_agent")]
-sys.path[:0] = [p for p in _SRC if p not in sys.path]
-os.environ["PYTHONPATH"] = os.pathsep.join(
-    [*_SRC, *filter(None, os.environ.get("PYTHONPATH", "").split(os.pathsep))]
-)
-
-import numpy as np  # noqa: E402
+from gdpsr_agent.tools.launch import ROOT, interrupt_on_sigterm
 
 PEER_MAP = ROOT.parent / "shared" / "peer" / "psrtoolbox-gridworld.map"
 #: PSRToolbox's own numbers on its gridworld (../shared/peer/README.md): random exploration
@@ -538,9 +531,8 @@ def bench_brand(args) -> dict:
 # ---------------------------------------------------------------------------------------- ros
 def bench_ros(args) -> dict:
     """The same learning run through the nodes and in-process; DDS steps per second."""
-    import experiment as cli  # scripts/lib/experiment.py
-
-    from gdpsr_agent import experiment as ex
+    from gdpsr_agent.lab import experiment as cli
+    from gdpsr_agent.lab import registry as ex
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     out_dir = Path(args.out_dir) / "ros"
@@ -662,9 +654,8 @@ def _dds_steps(args, run_dir: Path, record: bool) -> dict:
     ``record``: the agent records its bag (the default whenever ``checkpoint_dir`` is set, as
     here), or ``bag_path:=off``.
     """
-    from demo import Watcher, write_params
-    from launcher import Launch
-
+    from gdpsr_agent.tools.demo import Watcher, write_params
+    from gdpsr_agent.tools.launch import Launch
     from gdpsr_env.ros import interface as itf
     from gdpsr_msgs.msg import EnvStatus
 
@@ -745,7 +736,7 @@ def _curve_key(world: str, curve: dict) -> str:
 
 def bench_fig2(args) -> dict:
     """Seconds per run of every Figure 2 curve; the full figure's time at 100 runs."""
-    from gdpsr_agent import experiment as ex
+    from gdpsr_agent.lab import registry as ex
 
     per_run: dict[str, float] = {}
     measured: dict[str, int] = {}
@@ -922,7 +913,7 @@ def _memory_rows(args, sizes, batched: bool) -> dict:
 # --------------------------------------------------------------------------------------- peer
 def bench_peer(args) -> dict:
     """Our learner on PSRToolbox's gridworld (read from ../shared/peer), both modes."""
-    from gdpsr_agent import experiment as ex
+    from gdpsr_agent.lab import registry as ex
     from gdpsr_env.oracle import mdp_success, pomdp_value
 
     if not PEER_MAP.is_file():

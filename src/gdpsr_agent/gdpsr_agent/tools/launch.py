@@ -19,7 +19,20 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+
+def _repo_root() -> Path:
+    """The checkout the scripts run from.
+
+    ``$GDPSR_ROOT`` (set by scripts/env.sh), else the source tree this module lies in, else the
+    working directory.
+    """
+    if os.environ.get("GDPSR_ROOT"):
+        return Path(os.environ["GDPSR_ROOT"])
+    tree = Path(__file__).resolve().parents[4]  # src/gdpsr_agent/gdpsr_agent/tools/launch.py
+    return tree if (tree / "scripts" / "run").is_file() else Path.cwd()
+
+
+ROOT = _repo_root()
 RUN = ROOT / "scripts" / "run"
 
 #: (package, executable, node name) of every node the launcher knows.

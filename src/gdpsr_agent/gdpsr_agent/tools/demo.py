@@ -19,8 +19,7 @@ from pathlib import Path
 
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from launcher import ROOT, Launch  # noqa: E402
+from gdpsr_agent.tools.launch import ROOT, Launch
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -252,12 +251,12 @@ def main(argv: list[str] | None = None) -> int:
                 return 1
             time.sleep(0.2)
         r = watcher.result
-        from gdpsr_agent.experiment import oracle_values
+        from gdpsr_agent.lab.registry import oracle_values
 
         oracle = oracle_values(args.world, random=True)
         final = (args.budget, r.success_rate) if r is not None else None
         title = f"{args.world}: {args.mode}, epsilon {args.epsilon}, seed {args.seed}"
-        from gdpsr_agent.plots import plot_learning_curve
+        from gdpsr_agent.lab.plots import plot_learning_curve
 
         plot_learning_curve(run_dir / "learning_curve.png", points, final, oracle, title)
         summary = {

@@ -3,9 +3,12 @@ import json
 import numpy as np
 import pytest
 
-from gdpsr_agent.lab import registry as ex
 from gdpsr_agent.lab.beyond import first_reaching, plot_figure, world_variant
-from gdpsr_agent.learner import GoalDirectedLearner, run_learning
+from gdpsr_agent.lab.registry import get_preset, methods, presets, uses_epsilon
+from gdpsr_agent.lab.results import write_results
+from gdpsr_agent.lab.run import run_experiment
+from gdpsr_agent.learner import GoalDirectedLearner
+from gdpsr_agent.loop import run_learning
 from gdpsr_env.gridworld import make_gridworld, parse_map
 from gdpsr_env.worlds import load_world
 
@@ -20,14 +23,14 @@ SMALL = {"first_batch": 20, "batch": 10, "n_eval": 20, "learner": FAST}
 
 
 def small(name, **options):
-    spec = ex.get_preset(name)
+    spec = get_preset(name)
     spec.budget, spec.eval_every, spec.runs = 50, 20, 1
     spec.options = {**spec.options, **SMALL, **options}
     return spec
 
 
 def test_beyond_methods_and_presets_are_registered():
-    assert {"rivals", "nonstationary", "apprenticeship", "customisation"} <= set(ex.presets())
+    assert {"rivals", "nonstationary", "apprenticeship", "customisation"} <= set(presets())
     for name in (
         "rival-belief",
         "rival-last-obs",
@@ -39,8 +42,8 @@ def test_beyond_methods_and_presets_are_registered():
         "transfer",
         "transfer-window",
     ):
-        assert name in ex.methods()
-    assert not ex.uses_epsilon("expert")
+        assert name in methods()
+    assert not uses_epsilon("expert")
 
 
 def test_world_changes_take_effect_from_the_next_trajectory():
@@ -79,14 +82,14 @@ def test_checkpoint_without_fqi_window_still_loads():
 def test_each_preset_runs_at_small_scale_and_draws_its_figure(tmp_path, preset):
     extra = {"nonstationary": {"change_at": 30}, "customisation": {"source_budget": 30}}
     spec = small(preset, **extra.get(preset, {}))
-    result = ex.run_experiment(spec)
+    result = run_experiment(spec)
     curves = result.summary()["curves"]
     assert [c["mode"] for c in curves] == [m for m, _ in spec.curves]
     for c in curves:
         assert c["trajectories"][-1] == 50 and all(0.0 <= m <= 1.0 for m in c["mean"])
-    again = ex.run_experiment(spec, oracle=result.oracle)
+    again = run_experiment(spec, oracle=result.oracle)
     assert [r.points for r in again.runs] == [r.points for r in result.runs]
-    ex.write_results(result, tmp_path)
+    write_results(result, tmp_path)
     facts = plot_figure(preset, tmp_path, tmp_path / "beyond.png")
     assert (tmp_path / "beyond.png").stat().st_size > 0
     if preset == "nonstationary":

@@ -12,12 +12,33 @@ import numpy as np
 import pytest
 from rosutil import ROOT
 
-from gdpsr_agent.lab import registry as ex
+from gdpsr_agent.lab.registry import (
+    ExperimentSpec,
+    RunResult,
+    get_method,
+    get_preset,
+    presets,
+    register_method,
+    register_preset,
+    run_seed,
+    uses_epsilon,
+)
+from gdpsr_agent.lab.results import (
+    CSV_FIELDS,
+    markdown_paired,
+    markdown_table,
+    paired_differences,
+    read_csv,
+    reusable_runs,
+    summarise,
+    write_results,
+)
+from gdpsr_agent.lab.run import run_experiment
 
 TINY = {"learner": {"fqi_iterations": 5, "n_estimators": 5}, "n_eval": 20}
 
 
-def tiny_spec(**kw) -> ex.ExperimentSpec:
+def tiny_spec(**kw) -> ExperimentSpec:
     base = {
         "world": "gw25",
         "curves": [("adaptive", 0.2), ("regular", None)],
@@ -27,12 +48,12 @@ def tiny_spec(**kw) -> ex.ExperimentSpec:
         "seed": 3,
         "options": TINY,
     }
-    return ex.ExperimentSpec(**{**base, **kw})
+    return ExperimentSpec(**{**base, **kw})
 
 
 @pytest.fixture(scope="module")
 def tiny_result():
-    return ex.run_experiment(tiny_spec(), jobs=1)
+    return run_experiment(tiny_spec(), jobs=1)
 
 
 def runs_of(result, method):
@@ -60,25 +81,25 @@ def _fake_method(world, budget, eval_every, seed, options):
     "name", ["fig2a", "fig2b", "fig2b-long", "fig2c", "fig2d", "fig2d-long", "fig3", "quick"]
 )
 def test_presets_resolve(name):
-    spec = ex.get_preset(name)
-    assert name in ex.presets()
+    spec = get_preset(name)
+    assert name in presets()
     spec.validate()
     for method, eps in spec.curves:
-        ex.get_method(method)
-        assert (eps is None) == (not ex.uses_epsilon(method))
+        get_method(method)
+        assert (eps is None) == (not uses_epsilon(method))
     assert spec.tasks()[0].world == spec.world
 
 
 def test_paper_presets_settings():
-    assert ex.get_preset("fig2a").world == "gw25" and ex.get_preset("fig2b").world == "gw47"
-    assert ex.get_preset("fig2a").runs == 100 and ex.get_preset("fig3").runs == 40
-    assert ("adaptive", 0.5) in ex.get_preset("fig2c").curves
-    assert len({e for _, e in ex.get_preset("fig3").curves}) >= 5
+    assert get_preset("fig2a").world == "gw25" and get_preset("fig2b").world == "gw47"
+    assert get_preset("fig2a").runs == 100 and get_preset("fig3").runs == 40
+    assert ("adaptive", 0.5) in get_preset("fig2c").curves
+    assert len({e for _, e in get_preset("fig3").curves}) >= 5
 
 
 @pytest.mark.parametrize("name", ["fig2b", "fig2d"])
 def test_long_gw47_presets_extend_the_papers(name):
-    base, long = ex.get_preset(name), ex.get_preset(f"{name}-long")
+    base, long = get_preset(name), get_preset(f"{name}-long")
     assert (long.world, long.curves, long.seed, long.options) == (
         base.world,
         base.curves,
@@ -88,9 +109,7 @@ def test_long_gw47_presets_extend_the_papers(name):
     assert long.budget > base.budget and long.budget % long.eval_every == 0
 
 
-_COMMITTED = sorted(
-    p.name for p in (ROOT / "docs" / "results").iterdir() if p.name in ex.presets()
-)
+_COMMITTED = sorted(p.name for p in (ROOT / "docs" / "results").iterdir() if p.name in presets())
 
 
 @pytest.mark.parametrize("name", _COMMITTED)
@@ -98,8 +117,8 @@ def test_committed_results_are_what_their_preset_reruns(name):
     # EXPERIMENTS.md reproduces docs/results/NAME with `--preset NAME`: the folder must be that
     # experiment (reusable_runs refuses another world, budget, period, seed or options) and hold
     # every run of every curve the preset runs, each to the preset's budget.
-    spec = ex.get_preset(name)
-    runs = ex.reusable_runs(spec, ROOT / "docs" / "results" / name)
+    spec = get_preset(name)
+    runs = reusable_runs(spec, ROOT / "docs" / "results" / name)
     assert sorted({(r.method, r.epsilon) for r in runs}) == sorted(set(spec.curves))
     assert len(runs) == spec.runs * len(spec.curves)
     assert {r.run for r in runs} == set(range(spec.runs))
@@ -107,27 +126,27 @@ def test_committed_results_are_what_their_preset_reruns(name):
 
 
 def test_get_preset_returns_a_copy():
-    spec = ex.get_preset("fig2a")
+    spec = get_preset("fig2a")
     spec.curves.append(("adaptive", 0.9))
     spec.runs = 1
-    assert ex.get_preset("fig2a").runs == 100
-    assert ("adaptive", 0.9) not in ex.get_preset("fig2a").curves
+    assert get_preset("fig2a").runs == 100
+    assert ("adaptive", 0.9) not in get_preset("fig2a").curves
 
 
 def test_unknown_names_are_refused():
     with pytest.raises(ValueError, match="unknown preset"):
-        ex.get_preset("no-such-preset")
+        get_preset("no-such-preset")
     with pytest.raises(ValueError, match="unknown method"):
-        ex.get_method("no-such-method")
+        get_method("no-such-method")
     with pytest.raises(ValueError, match="epsilon"):
-        ex.register_preset("bad", {"curves": [("adaptive", 2.0)]})
+        register_preset("bad", {"curves": [("adaptive", 2.0)]})
     with pytest.raises(ValueError, match="positive"):
-        ex.ExperimentSpec(runs=0).validate()
+        ExperimentSpec(runs=0).validate()
 
 
 def test_registered_method_and_preset_run():
-    ex.register_method("fake-test", _fake_method, uses_epsilon=False)
-    ex.register_preset(
+    register_method("fake-test", _fake_method, uses_epsilon=False)
+    register_preset(
         "fake-test",
         {
             "world": "gw25",
@@ -137,11 +156,11 @@ def test_registered_method_and_preset_run():
             "runs": 3,
         },
     )
-    result = ex.run_experiment(ex.get_preset("fake-test"), jobs=1)
+    result = run_experiment(get_preset("fake-test"), jobs=1)
     assert [r.run for r in result.runs] == [0, 1, 2]
     assert [n for n, _ in result.runs[0].points] == [10, 20, 30]
     # Each run is seeded from (seed, run index) alone.
-    again = _fake_method(None, 30, 10, ex.run_seed(0, 1), {})
+    again = _fake_method(None, 30, 10, run_seed(0, 1), {})
     assert result.runs[1].points == again
     assert result.runs[0].points != result.runs[1].points
     curve = result.curves[0]
@@ -170,15 +189,15 @@ def test_summary_shape(tiny_result):
 
 
 def test_same_seed_same_runs(tiny_result):
-    again = ex.run_experiment(tiny_spec(curves=[("adaptive", 0.2)]), jobs=1)
+    again = run_experiment(tiny_spec(curves=[("adaptive", 0.2)]), jobs=1)
     assert [r.points for r in again.runs] == [r.points for r in runs_of(tiny_result, "adaptive")]
 
 
 def test_results_csv_rows(tiny_result, tmp_path):
-    paths = ex.write_results(tiny_result, tmp_path)
+    paths = write_results(tiny_result, tmp_path)
     with open(paths["csv"], newline="") as f:
         rows = list(csv.DictReader(f))
-    assert tuple(rows[0]) == ex.CSV_FIELDS
+    assert tuple(rows[0]) == CSV_FIELDS
     assert len(rows) == 2 * 2 * 3  # curves x runs x evaluations
     assert {r["mode"] for r in rows} == {"adaptive", "regular"}
     assert {r["epsilon"] for r in rows if r["mode"] == "regular"} == {""}
@@ -186,14 +205,14 @@ def test_results_csv_rows(tiny_result, tmp_path):
         assert r["world"] == "gw25" and r["seed"] == "3"
         assert 0.0 <= float(r["success"]) <= 1.0 and float(r["wall_seconds"]) >= 0.0
     assert json.loads(paths["summary"].read_text()) == tiny_result.summary()
-    back = ex.summarise(ex.read_csv(paths["csv"]), tiny_result.spec.curves)
+    back = summarise(read_csv(paths["csv"]), tiny_result.spec.curves)
     for a, b in zip(back, tiny_result.curves, strict=True):
         np.testing.assert_allclose(a.mean, b.mean, rtol=1e-5)
 
 
 def test_local_processes_equal_in_process(tiny_result):
     spec = tiny_spec(curves=[("regular", None)])
-    parallel = ex.run_experiment(spec, jobs=2)
+    parallel = run_experiment(spec, jobs=2)
     assert [r.points for r in parallel.runs] == [r.points for r in runs_of(tiny_result, "regular")]
 
 
@@ -203,7 +222,7 @@ def test_dask_equals_local(tiny_result):
         n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
     )
     try:
-        result = ex.run_experiment(tiny_spec(), scheduler=cluster.scheduler_address)
+        result = run_experiment(tiny_spec(), scheduler=cluster.scheduler_address)
     finally:
         cluster.close()
     assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
@@ -287,7 +306,7 @@ def test_cli_set_gives_learner_arguments(tmp_path):
     learner = spec.options["learner"]
     assert learner == {"fqi_iterations": 7, "svd_update": "recompute", "fqi_window": None,
                        "tol": 0.01}  # fmt: skip
-    assert ex.get_preset("fig2c").options == {}  # the preset itself is untouched
+    assert get_preset("fig2c").options == {}  # the preset itself is untouched
     assert spec.description.endswith("; learner svd_update=recompute, fqi_window=None, tol=0.01")
     spec = cli.build_spec(cli.parse_args([*args, "--mode", "adaptive", "--epsilon", "0.2"]))
     assert spec.description == (
@@ -309,7 +328,7 @@ def test_cli_set_gives_learner_arguments(tmp_path):
 
 
 def test_markdown_table(tiny_result):
-    table = ex.markdown_table(tiny_result.summary(), at=[100, 120])
+    table = markdown_table(tiny_result.summary(), at=[100, 120])
     lines = table.splitlines()
     assert lines[0] == "| curve | runs | 100 | 120 | s / run |"
     assert lines[2].startswith("| adaptive ε=0.2 | 2 | ")
@@ -319,7 +338,7 @@ def test_markdown_table(tiny_result):
 
 def test_paired_differences_match_by_run():
     def run(method, eps, i, points):
-        return ex.RunResult("gw25", method, eps, i, 0, points, [0.0] * len(points), 1.0)
+        return RunResult("gw25", method, eps, i, 0, points, [0.0] * len(points), 1.0)
 
     runs = [
         run("adaptive", 0.2, 0, [(100, 0.5), (200, 0.9)]),
@@ -328,19 +347,19 @@ def test_paired_differences_match_by_run():
         run("regular", None, 0, [(100, 0.2), (200, 0.3)]),
         run("regular", None, 1, [(100, 0.2), (200, 0.2)]),
     ]
-    (n1, m1, se1, k1), (n2, m2, se2, k2) = ex.paired_differences(
+    (n1, m1, se1, k1), (n2, m2, se2, k2) = paired_differences(
         runs, ("adaptive", 0.2), ("regular", None), [100, 200]
     )
     assert (n1, k1, n2, k2) == (100, 2, 200, 2)
     np.testing.assert_allclose([m1, m2], [0.1, 0.4])  # (0.3 - 0.1) / 2, (0.6 + 0.2) / 2
     np.testing.assert_allclose([se1, se2], [0.2, 0.2])  # std(ddof=1) / sqrt(2)
-    table = ex.markdown_paired(runs, [("regular", None), ("adaptive", 0.2)], [100, 200])
+    table = markdown_paired(runs, [("regular", None), ("adaptive", 0.2)], [100, 200])
     assert table.splitlines()[0] == "| trajectories | adaptive ε=0.2 − regular |"
     assert table.splitlines()[3] == "| 200 | +0.400 ± 0.200 |"
 
 
 def test_cli_aggregates_existing_csv(tiny_result, tmp_path):
-    ex.write_results(tiny_result, tmp_path / "a")
+    write_results(tiny_result, tmp_path / "a")
     out = tmp_path / "b"
     r = subprocess.run(
         [
@@ -372,38 +391,38 @@ def test_cli_aggregates_existing_csv(tiny_result, tmp_path):
 
 def test_reuse_runs_only_the_missing_ones(tiny_result, tmp_path):
     """Runs of an earlier folder are taken as they are; the result equals a fresh run."""
-    first = ex.run_experiment(tiny_spec(runs=1), jobs=1)
-    ex.write_results(first, tmp_path / "one")
+    first = run_experiment(tiny_spec(runs=1), jobs=1)
+    write_results(first, tmp_path / "one")
     spec = tiny_spec()  # 2 runs per curve
-    reused = ex.reusable_runs(spec, tmp_path / "one")
+    reused = reusable_runs(spec, tmp_path / "one")
     assert sorted((r.method, r.run) for r in reused) == [("adaptive", 0), ("regular", 0)]
     ran = []
-    grown = ex.run_experiment(spec, jobs=1, progress=ran.append, reuse=reused)
+    grown = run_experiment(spec, jobs=1, progress=ran.append, reuse=reused)
     assert sorted((r.method, r.run) for r in ran) == [("adaptive", 1), ("regular", 1)]
     assert [(r.method, r.run) for r in grown.runs] == [(r.method, r.run) for r in tiny_result.runs]
     assert [r.points for r in grown.runs] == [r.points for r in tiny_result.runs]
     # Fewer runs than the folder holds: only those below spec.runs.
-    assert ex.reusable_runs(tiny_spec(runs=1, curves=[("regular", None)]), tmp_path / "one") == [
+    assert reusable_runs(tiny_spec(runs=1, curves=[("regular", None)]), tmp_path / "one") == [
         r for r in reused if r.method == "regular"
     ]
 
 
 def test_reuse_refuses_another_experiment(tmp_path):
-    ex.write_results(ex.run_experiment(tiny_spec(runs=1, budget=110), jobs=1), tmp_path / "a")
+    write_results(run_experiment(tiny_spec(runs=1, budget=110), jobs=1), tmp_path / "a")
     with pytest.raises(ValueError, match="budget 110 there, 120 here"):
-        ex.reusable_runs(tiny_spec(), tmp_path / "a")
+        reusable_runs(tiny_spec(), tmp_path / "a")
     other = tiny_spec(budget=110, options={**TINY, "n_eval": 30})
     with pytest.raises(ValueError, match="options"):
-        ex.reusable_runs(other, tmp_path / "a")
+        reusable_runs(other, tmp_path / "a")
     with pytest.raises(ValueError, match="no spec.json"):
-        ex.reusable_runs(tiny_spec(), tmp_path / "nothing")
+        reusable_runs(tiny_spec(), tmp_path / "nothing")
     (tmp_path / "a" / "spec.json").write_text("{not json")
     with pytest.raises(ValueError, match="not readable JSON"):
-        ex.reusable_runs(tiny_spec(), tmp_path / "a")
-    r = ex.read_csv(tmp_path / "a" / "results.csv")[0]
+        reusable_runs(tiny_spec(), tmp_path / "a")
+    r = read_csv(tmp_path / "a" / "results.csv")[0]
     r.seed += 1
     with pytest.raises(ValueError, match="seed"):
-        ex.run_experiment(tiny_spec(runs=1), reuse=[r])
+        run_experiment(tiny_spec(runs=1), reuse=[r])
 
 
 def test_cli_reuse_continues_into_the_same_folder(tmp_path):
@@ -436,9 +455,9 @@ def test_cli_reuse_continues_into_the_same_folder(tmp_path):
     assert "reusing 2 finished runs" in r.stdout
     partial = (out / "partial.csv").read_text()
     assert partial.startswith(before)  # the reused runs first, unchanged
-    runs = {(x.method, x.run): x for x in ex.read_csv(out / "results.csv")}
+    runs = {(x.method, x.run): x for x in read_csv(out / "results.csv")}
     assert sorted(runs) == [("adaptive", 0), ("adaptive", 1), ("regular", 0), ("regular", 1)]
-    for x in ex.read_csv(tmp_path / "exp" / "partial.csv")[:2]:
+    for x in read_csv(tmp_path / "exp" / "partial.csv")[:2]:
         assert runs[(x.method, x.run)].points == x.points
 
 
@@ -478,7 +497,7 @@ def test_cli_sigterm_ends_the_workers_and_keeps_the_finished_runs(tmp_path):
         assert "interrupted" in err and "--reuse" in err
         _, alive = psutil.wait_procs(workers, timeout=10)
         assert not alive, f"worker processes outlived the experiment: {alive}"
-        finished = ex.read_csv(out / "partial.csv")
+        finished = read_csv(out / "partial.csv")
         assert 1 <= len(finished) < 16
         assert f"{len(finished)} finished run(s)" in err
     finally:

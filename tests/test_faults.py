@@ -256,7 +256,7 @@ def test_agent_killed_and_restarted_from_its_files_loses_no_trajectory(
 def test_damaged_checkpoint_or_bag_is_refused_and_nothing_is_written(nodes, tmp_path, damage):
     from gdpsr_agent.checkpoint import save_checkpoint
     from gdpsr_agent.learner import GoalDirectedLearner
-    from gdpsr_agent.recording import BagWriter, trajectory_messages
+    from gdpsr_agent.recorder import BagWriter, trajectory_messages
     from gdpsr_env.worlds import load_world
 
     run = tmp_path / "run"

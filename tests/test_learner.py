@@ -6,13 +6,8 @@ import pytest
 
 from gdpsr_agent.forest import FlatForest
 from gdpsr_agent.fqi import FittedQIteration, q_values_flat
-from gdpsr_agent.learner import (
-    GoalDirectedLearner,
-    build_transitions,
-    evaluate,
-    run_learning,
-    sample_trajectories,
-)
+from gdpsr_agent.learner import GoalDirectedLearner, build_transitions
+from gdpsr_agent.loop import evaluate, run_learning, sample_trajectories
 from gdpsr_agent.policies import EpsilonGreedyPolicy, GreedyPolicy, UniformRandomPolicy
 from gdpsr_agent.tpsr import TPSRModel
 from gdpsr_agent.trajectory import Trajectory, pack

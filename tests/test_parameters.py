@@ -19,7 +19,7 @@ def test_defaults_file_lists_every_agent_parameter_with_its_default():
 
 
 def test_learner_arguments_are_agent_parameters_with_the_learners_defaults():
-    from gdpsr_agent.lab.relearn import LEARNER_PARAMS  # agent parameter -> learner argument
+    from gdpsr_agent.params import LEARNER_PARAMS, learner_kwargs
 
     specs = {spec.name: spec for spec in PARAMS}
     signature = inspect.signature(GoalDirectedLearner).parameters
@@ -30,3 +30,8 @@ def test_learner_arguments_are_agent_parameters_with_the_learners_defaults():
     for agent_name, learner_name in LEARNER_PARAMS.items():
         if learner_name != "random_state":
             assert specs[agent_name].default == signature[learner_name].default, agent_name
+    # The node builds its learner from its parameters through the same table.
+    defaults = {spec.name: spec.default for spec in PARAMS}
+    kwargs = learner_kwargs(defaults)
+    assert set(kwargs) == learner_args and kwargs["tol"] == defaults["fqi_tol"]
+    assert kwargs["random_state"] == defaults["seed"]

@@ -8,13 +8,8 @@ import shutil
 import numpy as np
 import pytest
 
-from gdpsr_agent.recording import (
-    BagError,
-    BagWriter,
-    message_definition,
-    read_bag,
-    trajectory_messages,
-)
+from gdpsr_agent.recorder import BagWriter, trajectory_messages
+from gdpsr_agent.recording import BagError, message_definition, read_bag
 from gdpsr_agent.trajectory import Trajectory
 
 
@@ -123,9 +118,9 @@ def test_lagging_metadata_costs_no_trajectory(tmp_path, monkeypatch, interval):
     """metadata.yaml is rewritten at most every METADATA_INTERVAL s; a crash loses nothing."""
     import yaml
 
-    import gdpsr_agent.recording as recording
+    import gdpsr_agent.recorder as recorder
 
-    monkeypatch.setattr(recording, "METADATA_INTERVAL", interval)
+    monkeypatch.setattr(recorder, "METADATA_INTERVAL", interval)
     trajectories = some_trajectories(7)
     w = record(tmp_path / "bag", trajectories, close=False)
     meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())
@@ -179,11 +174,11 @@ def test_fsync_runs_behind_the_writer_and_metadata_counts_only_synced(tmp_path, 
 
     import yaml
 
-    import gdpsr_agent.recording as recording
+    import gdpsr_agent.recorder as recorder
 
-    monkeypatch.setattr(recording, "METADATA_INTERVAL", 3600.0)
-    fsync = GatedFsync(recording.os.fsync)
-    monkeypatch.setattr(recording.os, "fsync", fsync)
+    monkeypatch.setattr(recorder, "METADATA_INTERVAL", 3600.0)
+    fsync = GatedFsync(recorder.os.fsync)
+    monkeypatch.setattr(recorder.os, "fsync", fsync)
     trajectories = some_trajectories(5)
     w = BagWriter(tmp_path / "bag", {"n_actions": 4, "n_observations": 16})
     fsync.on_main = 0
@@ -215,10 +210,10 @@ def test_fsync_runs_behind_the_writer_and_metadata_counts_only_synced(tmp_path, 
 def test_a_failed_background_fsync_is_raised_and_the_bag_keeps_what_was_synced(
     tmp_path, monkeypatch
 ):
-    import gdpsr_agent.recording as recording
+    import gdpsr_agent.recorder as recorder
 
-    fsync = GatedFsync(recording.os.fsync)
-    monkeypatch.setattr(recording.os, "fsync", fsync)
+    fsync = GatedFsync(recorder.os.fsync)
+    monkeypatch.setattr(recorder.os, "fsync", fsync)
     trajectories = some_trajectories(6)
     fsync.gate.set()
     w = record(tmp_path / "bag", trajectories[:3], close=False)

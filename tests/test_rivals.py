@@ -7,12 +7,8 @@ from gdpsr_agent.lab.rivals import (
     WindowFeatures,
     make_rival,
 )
-from gdpsr_agent.learner import (
-    GoalDirectedLearner,
-    build_transitions,
-    run_learning,
-    sample_trajectories,
-)
+from gdpsr_agent.learner import GoalDirectedLearner, build_transitions
+from gdpsr_agent.loop import run_learning, sample_trajectories
 from gdpsr_agent.policies import EpsilonGreedyPolicy, UniformRandomPolicy
 from gdpsr_agent.trajectory import Trajectory, pack
 from gdpsr_env.gridworld import make_gridworld, parse_map

@@ -52,7 +52,8 @@ def say(text: str = "") -> None:
 def learn(world, mode: str, budget: int, seed: int, **learner):
     """One in-process run (the node's code): learner, points and wall seconds."""
     from gdpsr_agent.fqi import import_trees
-    from gdpsr_agent.learner import GoalDirectedLearner, run_learning
+    from gdpsr_agent.learner import GoalDirectedLearner
+    from gdpsr_agent.loop import run_learning
 
     pomdp = _world(world)
     lr = GoalDirectedLearner(pomdp.n_actions, pomdp.n_observations, mode=mode, **learner)
@@ -105,7 +106,8 @@ def _mushroom_refit(data, n_actions: int, fqi, n_iterations: int):
 def bench_fqi(args) -> dict:
     """Frozen-structure FQI vs refit-every-iteration on the same data, model and seed."""
     from gdpsr_agent.fqi import FittedQIteration, state_action_inputs
-    from gdpsr_agent.learner import build_transitions, evaluate
+    from gdpsr_agent.learner import build_transitions
+    from gdpsr_agent.loop import evaluate
 
     pomdp = _world("gw25")
     say(f"[fqi] collecting {args.fqi_trajectories} goal-directed trajectories on gw25 ...")
@@ -322,7 +324,7 @@ def _brand_stream(
 
 def _random_batches(pomdp, n: int, seed: int) -> list:
     """``n`` uniformly random trajectories as the Brand section learns them: 100, then 10s."""
-    from gdpsr_agent.learner import sample_trajectories
+    from gdpsr_agent.loop import sample_trajectories
     from gdpsr_agent.policies import UniformRandomPolicy
 
     trajs = sample_trajectories(pomdp, UniformRandomPolicy(), None, None, n, seed)
@@ -354,7 +356,8 @@ def _angle(A: np.ndarray, B: np.ndarray, k: int) -> float:
 def _brand_on_learned_data(pomdp, n: int, seed: int) -> dict:
     """Brand's angle at the end of one goal-directed learning run (the learner's own data)."""
     from gdpsr_agent.brand_svd import IncrementalSVD
-    from gdpsr_agent.learner import GoalDirectedLearner, run_learning
+    from gdpsr_agent.learner import GoalDirectedLearner
+    from gdpsr_agent.loop import run_learning
 
     learner = GoalDirectedLearner(pomdp.n_actions, pomdp.n_observations, epsilon=0.2)
     run_learning(pomdp, learner, n, n, seed=seed)
@@ -615,7 +618,8 @@ def _replay_in_process(task, run_dir: Path) -> dict:
     round trips, the nodes and the recording are left out: what the ratio measures.
     """
     from gdpsr_agent.checkpoint import load_checkpoint
-    from gdpsr_agent.learner import GoalDirectedLearner, evaluate
+    from gdpsr_agent.learner import GoalDirectedLearner
+    from gdpsr_agent.loop import evaluate
 
     agent, trajectories, info = load_checkpoint(run_dir / "checkpoint")
     params = info["metadata"]["params"]
@@ -839,7 +843,8 @@ def _memory_child(n: int, seed: int, batched: bool, queue) -> None:
     import tracemalloc
 
     from gdpsr_agent.fqi import import_trees
-    from gdpsr_agent.learner import GoalDirectedLearner, sample_trajectories
+    from gdpsr_agent.learner import GoalDirectedLearner
+    from gdpsr_agent.loop import sample_trajectories
     from gdpsr_agent.policies import UniformRandomPolicy
 
     pomdp = _world("gw25")

@@ -1,8 +1,8 @@
-"""Beyond the paper: methods and presets of ``scripts/experiment`` for issue 7.
+"""Beyond the paper: methods and presets of ``scripts/experiment``.
 
-Imported by :mod:`gdpsr_agent.lab.registry` (guarded), so these register themselves:
+Imported by :mod:`gdpsr_agent.lab.run`, so these register themselves:
 
-Methods (``fn(world, budget, eval_every, seed, options)``, see the experiment module):
+Methods (``fn(world, budget, eval_every, seed, options)``, see :mod:`gdpsr_agent.lab.registry`):
 
 - ``rival-last-obs``, ``rival-window-1`` .. ``rival-window-3``, ``rival-belief``: fitted Q
   iteration with the same Extra-Trees on other states (:mod:`gdpsr_agent.lab.rivals`),
@@ -99,7 +99,7 @@ def _goal_directed(world, learner_kwargs: dict, seed):
 def _rival_method(kind: str, window: int = 1):
     def method(world, budget, eval_every, seed, options):
         from gdpsr_agent.lab.rivals import make_rival
-        from gdpsr_agent.learner import run_learning
+        from gdpsr_agent.loop import run_learning
 
         kwargs = _learner_kwargs(options)
         params = {k: kwargs[k] for k in (*FQI_PARAM_NAMES, "epsilon") if k in kwargs}
@@ -129,7 +129,7 @@ def _window_for(lam: float, batch: int, factor: float) -> int | None:
 
 def _nonstationary_method(lam: float, windowed: bool = True):
     def method(world, budget, eval_every, seed, options):
-        from gdpsr_agent.learner import run_learning
+        from gdpsr_agent.loop import run_learning
 
         kwargs = _learner_kwargs(options)
         kwargs["forgetting"] = lam
@@ -180,7 +180,7 @@ def _expert(world, options: dict):
 
 
 def _apprentice_method(world, budget, eval_every, seed, options):
-    from gdpsr_agent.learner import run_learning
+    from gdpsr_agent.loop import run_learning
 
     learner = _goal_directed(world, _learner_kwargs(options), seed)
     return run_learning(
@@ -217,7 +217,7 @@ register_method("expert", _expert_method, uses_epsilon=False)
 
 # ---------------------------------------------------------------------------- customisation
 def _scratch_method(world, budget, eval_every, seed, options):
-    from gdpsr_agent.learner import run_learning
+    from gdpsr_agent.loop import run_learning
 
     target = world_variant(options["target"])
     learner = _goal_directed(target, _learner_kwargs(options), seed)
@@ -228,7 +228,8 @@ def _scratch_method(world, budget, eval_every, seed, options):
 
 def _transfer(world, budget, eval_every, seed, options, window: int | None):
     """Learn on ``world``, save, load, and keep learning on the target world."""
-    from gdpsr_agent.learner import GoalDirectedLearner, evaluate, run_learning
+    from gdpsr_agent.learner import GoalDirectedLearner
+    from gdpsr_agent.loop import evaluate, run_learning
 
     source_ss, target_ss, zero_ss = seed.spawn(3)
     learner = _goal_directed(world, _learner_kwargs(options), None)

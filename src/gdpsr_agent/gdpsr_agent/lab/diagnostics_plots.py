@@ -353,7 +353,8 @@ def write_diagnostics(
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Learn a world in-process for a small budget, then write both diagnostic plots."""
-    from gdpsr_agent.learner import GoalDirectedLearner, run_learning
+    from gdpsr_agent.learner import GoalDirectedLearner
+    from gdpsr_agent.loop import run_learning
     from gdpsr_env.worlds import load_world
 
     p = argparse.ArgumentParser(

@@ -19,8 +19,28 @@ import sys
 import time
 from pathlib import Path
 
-from gdpsr_agent.lab import registry as ex
 from gdpsr_agent.lab.plots import plot_curves, plot_epsilon_sweep
+from gdpsr_agent.lab.registry import (
+    ExperimentSpec,
+    RunResult,
+    RunTask,
+    get_preset,
+    methods,
+    presets,
+    uses_epsilon,
+)
+from gdpsr_agent.lab.results import (
+    CSV_FIELDS,
+    ExperimentResult,
+    csv_rows,
+    markdown_paired,
+    markdown_table,
+    oracle_values,
+    read_csv,
+    reusable_runs,
+    write_results,
+)
+from gdpsr_agent.lab.run import run_experiment
 from gdpsr_agent.tools.launch import ROOT, interrupt_on_sigterm
 
 
@@ -31,13 +51,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         description="Run independent learning runs (in parallel) and write results.csv, "
         "summary.json and curves.png. Options given with --preset override the preset's.",
     )
-    p.add_argument("--preset", help=f"named experiment ({', '.join(ex.presets())})")
+    p.add_argument("--preset", help=f"named experiment ({', '.join(presets())})")
     p.add_argument("--list-presets", action="store_true", help="print the presets and exit")
     p.add_argument("--world", help="gw25, gw47, tiger, or a .map/.pomdp path (default gw25)")
     p.add_argument(
         "--mode",
         nargs="+",
-        help=f"methods ({', '.join(ex.methods())}); several allowed (default: adaptive regular)",
+        help=f"methods ({', '.join(methods())}); several allowed (default: adaptive regular)",
     )
     p.add_argument(
         "--epsilon",
@@ -151,9 +171,9 @@ def learner_overrides(items: list[str]) -> dict:
     return out
 
 
-def build_spec(args: argparse.Namespace) -> ex.ExperimentSpec:
+def build_spec(args: argparse.Namespace) -> ExperimentSpec:
     """The experiment of the command line (preset, then overrides)."""
-    spec = ex.get_preset(args.preset) if args.preset else ex.ExperimentSpec()
+    spec = get_preset(args.preset) if args.preset else ExperimentSpec()
     for name in ("world", "budget", "eval_every", "runs", "seed"):
         value = getattr(args, name)
         if value is not None:
@@ -164,7 +184,7 @@ def build_spec(args: argparse.Namespace) -> ex.ExperimentSpec:
         eps = eps or [0.2]
         curves = []
         for mode in modes:
-            if ex.uses_epsilon(mode):
+            if uses_epsilon(mode):
                 curves += [(mode, float(e)) for e in eps]
             else:
                 curves.append((mode, None))
@@ -191,7 +211,7 @@ def build_spec(args: argparse.Namespace) -> ex.ExperimentSpec:
 
 
 # ----------------------------------------------------------------------------- through ROS
-def ros_run(task: ex.RunTask, run_dir: Path, timeout: float = 3600.0) -> ex.RunResult:
+def ros_run(task: RunTask, run_dir: Path, timeout: float = 3600.0) -> RunResult:
     """One run through the env and agent nodes (``scripts/run``), watched over ROS 2.
 
     The run ends when the agent's latched status says done; its evaluations are read from the
@@ -246,7 +266,7 @@ def ros_run(task: ex.RunTask, run_dir: Path, timeout: float = 3600.0) -> ex.RunR
     statuses = [m for kind, m in read_statuses(run_dir / "bag") if kind == "learning"]
     points = sorted(dict(success_curve(statuses)).items())
     elapsed = [seconds * n / task.budget for n, _ in points]
-    result = ex.RunResult(
+    result = RunResult(
         task.world, task.method, task.epsilon, task.run, task.seed, points, elapsed, seconds
     )
     # Launch to the agent's first action: process starts, imports, env<->agent discovery.
@@ -258,7 +278,7 @@ def ros_run(task: ex.RunTask, run_dir: Path, timeout: float = 3600.0) -> ex.RunR
     return result
 
 
-def run_through_ros(spec: ex.ExperimentSpec, out: Path, quiet: bool) -> ex.ExperimentResult:
+def run_through_ros(spec: ExperimentSpec, out: Path, quiet: bool) -> ExperimentResult:
     """Every run of ``spec`` through the nodes, one after the other."""
     from tqdm import tqdm
 
@@ -268,11 +288,11 @@ def run_through_ros(spec: ex.ExperimentSpec, out: Path, quiet: bool) -> ex.Exper
     for task in tqdm(tasks, unit="run", desc=f"{spec.world} via ROS", disable=quiet):
         eps = "none" if task.epsilon is None else f"{task.epsilon:g}"
         runs.append(ros_run(task, out / "ros" / f"{task.method}-{eps}-{task.run}"))
-    return ex.ExperimentResult(spec, runs, ex.oracle_values(spec.world), time.perf_counter() - t0)
+    return ExperimentResult(spec, runs, oracle_values(spec.world), time.perf_counter() - t0)
 
 
 # ------------------------------------------------------------------------------------- main
-def print_table(result: ex.ExperimentResult) -> None:
+def print_table(result: ExperimentResult) -> None:
     """Success (mean ± std) at every evaluation point of every curve."""
     summary = result.summary()
     print(
@@ -297,9 +317,9 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
     if args.list_presets:
-        width = max(map(len, ex.presets()))
-        for name in ex.presets():
-            spec = ex.get_preset(name)
+        width = max(map(len, presets()))
+        for name in presets():
+            spec = get_preset(name)
             print(
                 f"{name:{width}s} {spec.world:6s} {spec.runs:3d} runs x {spec.budget} traj, "
                 f"curves {spec.curves}: {spec.description}"
@@ -311,7 +331,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"scripts/experiment: error: {error}", file=sys.stderr)
         return 2
     try:
-        reuse = [r for folder in args.reuse or () for r in ex.reusable_runs(spec, folder)]
+        reuse = [r for folder in args.reuse or () for r in reusable_runs(spec, folder)]
     except ValueError as error:
         print(f"scripts/experiment: error: --reuse: {error}", file=sys.stderr)
         return 2
@@ -342,14 +362,14 @@ def main(argv: list[str] | None = None) -> int:
         runs = [
             r
             for path in args.from_csv
-            for r in ex.read_csv(path)
+            for r in read_csv(path)
             if r.world == spec.world and (r.method, r.epsilon) in wanted and r.run < spec.runs
         ]
         runs = list({(r.method, r.epsilon, r.run): r for r in runs}.values())
         if not runs:
             print("scripts/experiment: error: no matching runs in --from-csv", file=sys.stderr)
             return 2
-        result = ex.ExperimentResult(spec, runs, ex.oracle_values(spec.world))
+        result = ExperimentResult(spec, runs, oracle_values(spec.world))
     elif args.through_ros:
         result = run_through_ros(spec, out, args.quiet)
     else:
@@ -358,19 +378,19 @@ def main(argv: list[str] | None = None) -> int:
         saved = len(reuse)
         with open(out / "partial.csv", "w", newline="") as partial:
             writer = csv.writer(partial)
-            writer.writerow(ex.CSV_FIELDS)
+            writer.writerow(CSV_FIELDS)
             for run in reuse:
-                writer.writerows(ex.csv_rows(run))
+                writer.writerows(csv_rows(run))
             partial.flush()
 
-            def save(run: ex.RunResult) -> None:
+            def save(run: RunResult) -> None:
                 nonlocal saved
-                writer.writerows(ex.csv_rows(run))
+                writer.writerows(csv_rows(run))
                 partial.flush()
                 saved += 1
 
             try:
-                result = ex.run_experiment(
+                result = run_experiment(
                     spec,
                     jobs=args.jobs,
                     scheduler=args.scheduler,
@@ -386,7 +406,7 @@ def main(argv: list[str] | None = None) -> int:
                     file=sys.stderr,
                 )
                 return 130
-    paths = ex.write_results(result, out)
+    paths = write_results(result, out)
     if not args.no_plot:
         n_runs = max(c.runs for c in result.curves)
         title = args.title or (
@@ -401,12 +421,12 @@ def main(argv: list[str] | None = None) -> int:
             )
             plot_epsilon_sweep(out / "epsilon.png", curves, result.oracle, at, title)
     print_table(result)
-    table = ex.markdown_table(result.summary())
+    table = markdown_table(result.summary())
     if len(spec.curves) > 1:  # differences to the first curve, paired by run (same seeds)
         top = max(max(c["trajectories"]) for c in result.summary()["curves"])
         at = list(range(100, top + 1, 100)) or [top]
         table += "\n\nPaired by run, mean ± standard error:\n\n"
-        table += ex.markdown_paired(result.runs, spec.curves, at)
+        table += markdown_paired(result.runs, spec.curves, at)
     (out / "table.md").write_text(table + "\n")
     print(
         f"\n{len(result.runs)} runs in {result.seconds:.1f} s; results: {paths['csv']}, "

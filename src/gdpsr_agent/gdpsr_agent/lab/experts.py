@@ -1,7 +1,7 @@
 """Experts for apprenticeship learning: the first behaviour policy is an expert's, not random.
 
 An *expert sampler* is a callable ``sampler(world, n, rng) -> list of Trajectory``, the
-``first_sampler`` of :func:`gdpsr_agent.learner.run_learning`:
+``first_sampler`` of :func:`gdpsr_agent.loop.run_learning`:
 
 - :class:`MDPExpert`: the oracle's optimal policy of the fully observable MDP
   (:func:`gdpsr_env.oracle.mdp_success`), run on the *true state* with noise: each step takes
@@ -57,7 +57,7 @@ def sample_mdp_expert(world, n: int, rng=None, noise: float = 0.2, policy=None):
         Number of episodes.
     rng : int, numpy.random.Generator or None
         Seeds the world and the noise (two independent child streams, as
-        :func:`~gdpsr_agent.learner.sample_trajectories` does).
+        :func:`~gdpsr_agent.loop.sample_trajectories` does).
     noise : float, default=0.2
         Probability of a uniformly random action instead of the optimal one, per step.
     policy : ndarray of shape (H, S), optional

@@ -16,15 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-#: Agent parameters that are GoalDirectedLearner arguments (agent name -> learner name).
-LEARNER_PARAMS = {
-    "mode": "mode", "epsilon": "epsilon", "rank": "rank", "max_history": "max_history",
-    "max_test": "max_test", "estimator": "estimator", "forgetting": "forgetting",
-    "svd_update": "svd_update", "gamma": "gamma", "fqi_iterations": "fqi_iterations",
-    "n_estimators": "n_estimators",
-    "min_samples_split": "min_samples_split", "fqi_mode": "fqi_mode",
-    "grow_iterations": "grow_iterations", "fqi_tol": "tol", "seed": "random_state",
-}  # fmt: skip
+from gdpsr_agent.params import LEARNER_PARAMS, learner_kwargs
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -83,7 +75,7 @@ def coerce(value: str):
     return value
 
 
-def learner_kwargs(info: dict, overrides: list[str]) -> dict:
+def bag_learner_kwargs(info: dict, overrides: list[str]) -> tuple[dict, dict]:
     """GoalDirectedLearner arguments from the bag's recorded agent parameters."""
     params = dict(info.get("params") or {})
     for item in overrides:
@@ -95,15 +87,15 @@ def learner_kwargs(info: dict, overrides: list[str]) -> dict:
                 "batch)"
             )
         params[name] = coerce(value)
-    kwargs = {LEARNER_PARAMS[k]: v for k, v in params.items() if k in LEARNER_PARAMS}
-    return kwargs, params
+    return learner_kwargs(params), params
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run ``scripts/relearn``; return the exit code."""
     args = parse_args(argv)
     from gdpsr_agent.checkpoint import save_checkpoint
-    from gdpsr_agent.learner import GoalDirectedLearner, evaluate
+    from gdpsr_agent.learner import GoalDirectedLearner
+    from gdpsr_agent.loop import evaluate
     from gdpsr_agent.recording import BagError, read_bag
 
     try:
@@ -116,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     if not trajectories:
         print(f"scripts/relearn: {args.bag} holds no trajectory", file=sys.stderr)
         return 2
-    kwargs, params = learner_kwargs(info, args.set)
+    kwargs, params = bag_learner_kwargs(info, args.set)
     learner = GoalDirectedLearner(int(info["n_actions"]), int(info["n_observations"]), **kwargs)
     t0 = time.perf_counter()
     if args.schedule == "once":

@@ -4,9 +4,9 @@ The paper's suggested comparison. Each rival replaces the TPSR filter by a fixed
 of the history ``a1 o1 ... at ot`` and keeps everything else of the TPSR learner: the same
 Extra-Trees fitted Q iteration (:func:`gdpsr_agent.learner.fit_q_function`), the same
 epsilon-greedy behaviour policy, the same batched sampler and evaluation
-(:func:`gdpsr_agent.learner.sample_trajectories` / :func:`~gdpsr_agent.learner.evaluate` on
+(:func:`gdpsr_agent.loop.sample_trajectories` / :func:`~gdpsr_agent.loop.evaluate` on
 gdpsr_env's :class:`~gdpsr_env.pomdp.BatchSimulator`) and the same learning loop
-(:func:`gdpsr_agent.learner.run_learning`).
+(:func:`gdpsr_agent.loop.run_learning`).
 
 A feature map has the filter interface of :class:`~gdpsr_agent.tpsr.TPSRModel` that the shared
 code uses: ``b1`` (features of the empty history), ``k`` (their number), ``n_actions`` and
@@ -29,11 +29,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from gdpsr_agent.fqi import q_values_flat
-from gdpsr_agent.learner import (
-    fit_q_function,
-    recent_trajectories,
-    sample_trajectories,
-)
+from gdpsr_agent.learner import fit_q_function, recent_trajectories
+from gdpsr_agent.loop import sample_trajectories
 from gdpsr_agent.policies import EpsilonGreedyPolicy, GreedyPolicy, QPolicy, UniformRandomPolicy
 from gdpsr_agent.trajectory import Trajectory
 
@@ -249,7 +246,7 @@ class FeatureFQILearner:
     """Fitted Q iteration on a fixed feature map of the history, learned online.
 
     The rival counterpart of :class:`~gdpsr_agent.learner.GoalDirectedLearner`, with the same
-    interface as far as :func:`~gdpsr_agent.learner.run_learning` is concerned
+    interface as far as :func:`~gdpsr_agent.loop.run_learning` is concerned
     (``partial_fit``, ``plan``, ``sample``, ``behaviour_policy``, ``model_``, ``q_``): only
     the state changes, so there is nothing to relearn, and each plan filters the stored
     trajectories with ``features`` and runs the same fitted Q iteration.

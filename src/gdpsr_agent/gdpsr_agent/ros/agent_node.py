@@ -26,14 +26,9 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 
 from gdpsr_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from gdpsr_agent.learner import GoalDirectedLearner
-from gdpsr_agent.recording import (
-    ACTION_TYPE,
-    OBSERVATION_TYPE,
-    BagContents,
-    BagWriter,
-    read_bag,
-    trajectory_messages,
-)
+from gdpsr_agent.params import learner_kwargs
+from gdpsr_agent.recorder import BagWriter, trajectory_messages
+from gdpsr_agent.recording import ACTION_TYPE, OBSERVATION_TYPE, BagContents, read_bag
 from gdpsr_agent.ros.episode_node import EpisodeNode
 from gdpsr_agent.ros.markers import EpisodeMarkers
 from gdpsr_agent.ros.snapshot import policy_to_snapshot
@@ -464,24 +459,7 @@ class AgentNode(EpisodeNode):
         """Create the session and the learner for the described world."""
         p = self.p
         self.learner = GoalDirectedLearner(
-            int(d.n_actions),
-            int(d.n_observations),
-            mode=p["mode"],
-            epsilon=p["epsilon"],
-            rank=p["rank"],
-            max_history=p["max_history"],
-            max_test=p["max_test"],
-            estimator=p["estimator"],
-            forgetting=p["forgetting"],
-            svd_update=p["svd_update"],
-            gamma=p["gamma"],
-            fqi_iterations=p["fqi_iterations"],
-            n_estimators=p["n_estimators"],
-            min_samples_split=p["min_samples_split"],
-            fqi_mode=p["fqi_mode"],
-            grow_iterations=p["grow_iterations"],
-            tol=p["fqi_tol"],
-            random_state=p["seed"],
+            int(d.n_actions), int(d.n_observations), **learner_kwargs(p)
         )
         return AgentSession(
             d.n_actions,

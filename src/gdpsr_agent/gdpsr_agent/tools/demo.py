@@ -251,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
                 return 1
             time.sleep(0.2)
         r = watcher.result
-        from gdpsr_agent.lab.registry import oracle_values
+        from gdpsr_agent.lab.results import oracle_values
 
         oracle = oracle_values(args.world, random=True)
         final = (args.budget, r.success_rate) if r is not None else None

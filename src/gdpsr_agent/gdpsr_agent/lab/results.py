@@ -1,0 +1,323 @@
+"""Results of experiments: curves, oracle values, the CSV/JSON files and Markdown tables.
+
+:func:`gdpsr_agent.lab.run.run_experiment` returns an :class:`ExperimentResult`;
+:func:`write_results` writes ``results.csv`` (one row per run x evaluation) and ``summary.json``
+of the shape::
+
+    {"world": str, "oracle": {"mdp": float, "pomdp": float},
+     "curves": [{"mode": str, "epsilon": float | null, "trajectories": [int], "mean": [float],
+                 "std": [float], "runs": int, "seconds_per_run": float}]}
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gdpsr_agent.lab.registry import ExperimentSpec, RunResult, load_problem
+
+__all__ = [
+    "CSV_FIELDS",
+    "CurveResult",
+    "ExperimentResult",
+    "csv_rows",
+    "markdown_paired",
+    "markdown_table",
+    "oracle_values",
+    "paired_differences",
+    "read_csv",
+    "reusable_runs",
+    "summarise",
+    "write_results",
+]
+
+
+# ------------------------------------------------------------------------------------ results
+@dataclass
+class CurveResult:
+    """One curve aggregated over its runs."""
+
+    mode: str
+    epsilon: float | None
+    trajectories: list
+    mean: list
+    std: list
+    runs: int
+    seconds_per_run: float
+
+    def as_dict(self) -> dict:
+        """The summary.json entry of this curve."""
+        return {
+            "mode": self.mode,
+            "epsilon": None if self.epsilon is None else float(self.epsilon),
+            "trajectories": [int(n) for n in self.trajectories],
+            "mean": [float(v) for v in self.mean],
+            "std": [float(v) for v in self.std],
+            "runs": int(self.runs),
+            "seconds_per_run": float(self.seconds_per_run),
+        }
+
+
+@dataclass
+class ExperimentResult:
+    """All runs of an experiment, with its spec and the world's oracle values."""
+
+    spec: ExperimentSpec
+    runs: list  # of RunResult, in task order
+    oracle: dict
+    seconds: float = 0.0
+
+    @property
+    def curves(self) -> list[CurveResult]:
+        """Curves in the spec's order."""
+        return summarise(self.runs, self.spec.curves)
+
+    def summary(self) -> dict:
+        """The summary.json content."""
+        return {
+            "world": str(self.spec.world),
+            "oracle": {"mdp": float(self.oracle["mdp"]), "pomdp": float(self.oracle["pomdp"])},
+            "curves": [c.as_dict() for c in self.curves],
+        }
+
+
+def summarise(runs: Iterable[RunResult], curves: Sequence | None = None) -> list[CurveResult]:
+    """Mean and standard deviation over runs at every evaluation point of each curve.
+
+    An evaluation point missing from some runs is averaged over the runs that have it.
+    """
+    groups: dict[tuple, list[RunResult]] = {}
+    for r in runs:
+        groups.setdefault((r.method, r.epsilon), []).append(r)
+    order = list(curves) if curves is not None else list(groups)
+    out = []
+    for key in order:
+        key = tuple(key)
+        group = groups.get(key, [])
+        if not group:
+            continue
+        ns = sorted({n for r in group for n, _ in r.points})
+        mean, std = [], []
+        for n in ns:
+            vals = np.array([s for r in group for m, s in r.points if m == n])
+            mean.append(float(vals.mean()))
+            std.append(float(vals.std()))
+        out.append(
+            CurveResult(
+                key[0],
+                key[1],
+                ns,
+                mean,
+                std,
+                len(group),
+                float(np.mean([r.seconds for r in group])),
+            )
+        )
+    return out
+
+
+def oracle_values(world: str, random: bool = False) -> dict:
+    """MDP bound and POMDP optimum of ``world`` (and the uniform random policy's, if asked).
+
+    All exact but a POMDP optimum too large to search (``pomdp_exact`` false: a point-based
+    lower bound).
+    """
+    from gdpsr_env.oracle import mdp_success, pomdp_value, random_value
+
+    pomdp = load_problem(world)
+    opt = pomdp_value(pomdp)
+    out = {
+        "mdp": float(mdp_success(pomdp).value),
+        "pomdp": float(opt),
+        "pomdp_exact": bool(opt.exact),
+    }
+    if random:
+        out["random"] = random_value(pomdp)
+    return out
+
+
+# ------------------------------------------------------------------------------------ writers
+CSV_FIELDS = ("world", "mode", "epsilon", "run", "seed", "trajectories", "success", "wall_seconds")
+
+
+def write_results(result: ExperimentResult, out: Path | str) -> dict[str, Path]:
+    """Write ``results.csv``, ``summary.json`` and ``spec.json`` under ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {
+        "csv": out / "results.csv",
+        "summary": out / "summary.json",
+        "spec": out / "spec.json",
+    }
+    with open(paths["csv"], "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(CSV_FIELDS)
+        for r in result.runs:
+            writer.writerows(csv_rows(r))
+    paths["summary"].write_text(json.dumps(result.summary(), indent=2) + "\n")
+    spec = dataclasses.asdict(result.spec)
+    spec["seconds"] = result.seconds
+    spec["oracle"] = result.oracle
+    paths["spec"].write_text(json.dumps(spec, indent=2) + "\n")
+    return paths
+
+
+def csv_rows(r: RunResult) -> list[list]:
+    """The results.csv rows of one run (in :data:`CSV_FIELDS` order)."""
+    eps = "" if r.epsilon is None else r.epsilon
+    return [
+        [r.world, r.method, eps, r.run, r.seed, n, f"{s:.6g}", f"{w:.4f}"]
+        for (n, s), w in zip(r.points, r.elapsed, strict=True)
+    ]
+
+
+def reusable_runs(spec: ExperimentSpec, folder: Path | str) -> list[RunResult]:
+    """The runs of an earlier output folder that belong to ``spec`` (for ``reuse=``).
+
+    ``folder`` holds ``spec.json`` and ``results.csv`` (or, from an interrupted experiment,
+    ``partial.csv``). Its experiment must match ``spec`` in world, budget, evaluation period,
+    seed and options -- otherwise its runs would be other runs under the same names, and a
+    ValueError says which field differs. Of its runs, those of ``spec``'s curves with a run
+    index below ``spec.runs`` are returned.
+
+    """
+    folder = Path(folder)
+    spec.validate()
+    spec_path = folder / "spec.json"
+    csv_path = folder / "results.csv"
+    if not csv_path.is_file():
+        csv_path = folder / "partial.csv"
+    if not spec_path.is_file() or not csv_path.is_file():
+        raise ValueError(f"{folder} holds no spec.json and results.csv (or partial.csv)")
+    try:
+        earlier = json.loads(spec_path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ValueError(f"{spec_path} is not readable JSON: {error}") from None
+    if not isinstance(earlier, dict):
+        raise ValueError(f"{spec_path} does not hold an experiment spec")
+    mine = json.loads(json.dumps(dataclasses.asdict(spec)))
+    for key in ("world", "budget", "eval_every", "seed", "options"):
+        if earlier.get(key) != mine[key]:
+            raise ValueError(
+                f"{folder} is another experiment: {key} {earlier.get(key)!r} there, "
+                f"{mine[key]!r} here"
+            )
+    wanted = set(spec.curves)
+    return [
+        r
+        for r in read_csv(csv_path)
+        if r.world == spec.world and (r.method, r.epsilon) in wanted and r.run < spec.runs
+    ]
+
+
+def read_csv(path: Path | str) -> list[RunResult]:
+    """Read ``results.csv`` back into RunResults (for re-plotting and merging)."""
+    rows: dict[tuple, RunResult] = {}
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            eps = None if row["epsilon"] == "" else float(row["epsilon"])
+            key = (row["world"], row["mode"], eps, int(row["run"]))
+            r = rows.get(key)
+            if r is None:
+                r = rows[key] = RunResult(
+                    row["world"], row["mode"], eps, int(row["run"]), int(row["seed"]), [], [], 0.0
+                )
+            r.points.append((int(row["trajectories"]), float(row["success"])))
+            r.elapsed.append(float(row["wall_seconds"]))
+            r.seconds = max(r.seconds, r.elapsed[-1])
+    return list(rows.values())
+
+
+def markdown_table(summary: dict, at: Sequence[int] | None = None) -> str:
+    """Success (mean ± std) of every curve at the given trajectory counts, as Markdown.
+
+    Parameters
+    ----------
+    summary : dict
+        A summary.json content.
+    at : sequence of int, optional
+        Trajectory counts (columns); default every 100 up to the largest evaluated.
+
+    """
+    curves = summary["curves"]
+    if at is None:
+        top = max((max(c["trajectories"]) for c in curves), default=0)
+        at = list(range(100, top + 1, 100)) or sorted(
+            {n for c in curves for n in c["trajectories"]}
+        )
+    head = "| curve | runs | " + " | ".join(str(n) for n in at) + " | s / run |"
+    lines = [head, "|---" * (len(at) + 3) + "|"]
+    for c in curves:
+        vals = dict(zip(c["trajectories"], zip(c["mean"], c["std"], strict=True), strict=True))
+        name = c["mode"] + ("" if c["epsilon"] is None else f" ε={c['epsilon']:g}")
+        cells = [f"{vals[n][0]:.3f} ± {vals[n][1]:.3f}" if n in vals else "" for n in at]
+        lines.append(
+            f"| {name} | {c['runs']} | " + " | ".join(cells) + f" | {c['seconds_per_run']:.0f} |"
+        )
+    o = summary["oracle"]
+    lines.append("| POMDP optimum | | " + " | ".join(f"{o['pomdp']:.3f}" for _ in at) + " | |")
+    lines.append("| MDP bound | | " + " | ".join(f"{o['mdp']:.3f}" for _ in at) + " | |")
+    return "\n".join(lines)
+
+
+def paired_differences(
+    runs: Iterable[RunResult], a: tuple, b: tuple, at: Sequence[int]
+) -> list[tuple[int, float, float, int]]:
+    """Success of curve ``a`` minus curve ``b``, run by run, at the given trajectory counts.
+
+    Run ``r`` of every curve of an experiment starts from the same seed (the same first
+    batch), so the paired difference has a much smaller spread than the two curves.
+
+    Parameters
+    ----------
+    runs : iterable of RunResult
+    a, b : (method, epsilon)
+        The two curves.
+    at : sequence of int
+        Trajectory counts.
+
+    Returns
+    -------
+    list of (trajectories, mean, standard error, pairs)
+        Mean difference and its standard error over the runs evaluated at that count in both
+        curves (standard error NaN with fewer than two pairs).
+
+    """
+    by_curve: dict[tuple, dict[int, dict[int, float]]] = {}
+    for r in runs:
+        by_curve.setdefault((r.method, r.epsilon), {})[r.run] = dict(r.points)
+    ra, rb = by_curve.get(tuple(a), {}), by_curve.get(tuple(b), {})
+    out = []
+    for n in at:
+        d = np.array(
+            [ra[i][n] - rb[i][n] for i in sorted(set(ra) & set(rb)) if n in ra[i] and n in rb[i]]
+        )
+        se = float(d.std(ddof=1) / np.sqrt(d.size)) if d.size >= 2 else float("nan")
+        out.append((int(n), float(d.mean()) if d.size else float("nan"), se, int(d.size)))
+    return out
+
+
+def markdown_paired(runs: Sequence[RunResult], curves: Sequence, at: Sequence[int]) -> str:
+    """Markdown table of every curve minus the first, paired by run (mean ± standard error)."""
+    curves = [tuple(c) for c in curves]
+
+    def name(c: tuple) -> str:
+        return c[0] + ("" if c[1] is None else f" ε={c[1]:g}")
+
+    first = curves[0]
+    cols = curves[1:]
+    lines = [
+        "| trajectories | " + " | ".join(f"{name(c)} − {name(first)}" for c in cols) + " |",
+        "|---" * (len(cols) + 1) + "|",
+    ]
+    diffs = [paired_differences(runs, c, first, at) for c in cols]
+    for i, n in enumerate(at):
+        cells = [f"{d[i][1]:+.3f} ± {d[i][2]:.3f}" if d[i][3] else "" for d in diffs]
+        lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)

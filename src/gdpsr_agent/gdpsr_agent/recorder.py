@@ -1,0 +1,467 @@
+"""Writing gdpsr bags: the crash-safe, append-only recorder of trajectories (no ROS).
+
+The format, and reading a bag back, are :mod:`gdpsr_agent.recording`'s; see its docstring for
+the crash-safety contract this writer keeps.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import threading
+import time
+from collections.abc import Iterable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from gdpsr_agent.recording import (
+    _STEP_QOS_YAML,
+    ACTION_TOPIC,
+    ACTION_TYPE,
+    FORMAT,
+    OBSERVATION_TOPIC,
+    OBSERVATION_TYPE,
+    ROSBAG2_VERSION,
+    VERSION,
+    BagError,
+    _read_records,
+    _Record,
+    _trajectories_from,
+    message_definition,
+)
+from gdpsr_agent.trajectory import Trajectory
+
+__all__ = ["METADATA_INTERVAL", "BagWriter", "trajectory_messages"]
+
+#: Longest time (seconds) that ``metadata.yaml`` lags the recording while a writer is open.
+METADATA_INTERVAL = 1.0
+
+
+class _BackgroundSync:
+    """``os.fsync`` of one file descriptor in a thread, requested without waiting for it.
+
+    :meth:`request` asks for a sync of everything written so far and returns at once;
+    :meth:`drain` waits until every request made before it is synced. A failed fsync is kept
+    and raised (as ``OSError``) by every later :meth:`request` and :meth:`drain`: the caller
+    learns of it at its next commit, and no later commit is taken for synced.
+    """
+
+    def __init__(self, fd: int) -> None:
+        self._fd = fd
+        self._cv = threading.Condition()
+        self._requested = 0  # requests made
+        self._synced = 0  # requests known to be on disk
+        self._error: OSError | None = None
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name="bag-fsync", daemon=True)
+        self._thread.start()
+
+    def _raise_failure(self) -> None:
+        if self._error is not None:
+            raise OSError(f"fsync of the bag file failed: {self._error}") from self._error
+
+    def request(self) -> None:
+        with self._cv:
+            self._raise_failure()
+            self._requested += 1
+            self._cv.notify_all()
+
+    def drain(self) -> None:
+        with self._cv:
+            while self._synced < self._requested and self._error is None:
+                self._cv.wait()
+            self._raise_failure()
+
+    def stop(self) -> None:
+        """Finish the pending syncs (a failure is not raised here) and end the thread."""
+        with self._cv:
+            self._stop = True
+            self._cv.notify_all()
+        self._thread.join()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while self._synced == self._requested and not self._stop:
+                    self._cv.wait()
+                if self._synced == self._requested:
+                    return  # stopped, nothing pending
+                target = self._requested
+            try:
+                os.fsync(self._fd)  # releases the GIL: the writer's thread goes on meanwhile
+            except OSError as exc:
+                with self._cv:
+                    self._error = exc
+                    self._cv.notify_all()
+                return
+            with self._cv:
+                self._synced = target
+                self._cv.notify_all()
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _atomic_write_text(path: Path, text: str, fsync: bool = True) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            if fsync:
+                os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+# --------------------------------------------------------------------------------- writing
+def _stamp(t_ns: int) -> dict[str, int]:
+    return {"sec": int(t_ns // 1_000_000_000), "nanosec": int(t_ns % 1_000_000_000)}
+
+
+def trajectory_messages(
+    trajectory: Trajectory, episode_id: int, t0_ns: int, dt_ns: int = 1_000_000
+) -> Iterator[tuple[str, dict[str, Any], int]]:
+    """Action/Observation messages (as dicts) re-creating a trajectory, e.g. from a checkpoint.
+
+    Yields ``(msg_type, message, time_ns)`` pairs in the order they were exchanged; the stamps
+    are synthetic (``t0_ns`` plus ``dt_ns`` per message).
+    """
+    n = len(trajectory)
+    t = int(t0_ns)
+    for i in range(n):
+        header = {"stamp": _stamp(t), "frame_id": ""}
+        a = int(trajectory.actions[i])
+        yield ACTION_TYPE, {"header": header, "episode_id": episode_id, "step": i + 1,
+                            "action": a}, t  # fmt: skip
+        t += dt_ns
+        last = i == n - 1
+        yield OBSERVATION_TYPE, {
+            "header": {"stamp": _stamp(t), "frame_id": ""},
+            "episode_id": episode_id, "step": i + 1, "action": a,
+            "observation": int(trajectory.observations[i]),
+            "reward": float(trajectory.rewards[i]),
+            "terminal": bool(last and trajectory.terminal),
+            "truncated": bool(last and not trajectory.terminal),
+        }, t  # fmt: skip
+        t += dt_ns
+
+
+class BagWriter:
+    """Append-only recorder of trajectories (and any other topic) to a gdpsr bag.
+
+    Parameters
+    ----------
+    path : path-like
+        The bag folder. Created if missing; an existing gdpsr bag is checked (a damaged one is
+        refused with :class:`BagError`, untouched), the unfinished file of a crashed recorder is
+        rewritten complete, and this writer adds a new file.
+    info : dict, optional
+        Description of the run, stored JSON-encoded in ``metadata.yaml``'s ``custom_data``
+        under ``gdpsr.<key>`` (e.g. ``n_actions``, ``n_observations``, ``world``, ``params``).
+        Keys already in the bag keep their first value unless given again.
+    action_topic, observation_topic : str
+        Recorded topic names (fully qualified, as rosbag2 names them).
+    fsync : bool
+        fsync the file after every trajectory (in a background thread) and ``metadata.yaml``
+        whenever it is rewritten (power-loss safety too).
+
+    Attributes
+    ----------
+    n_trajectories : int
+        Trajectories in the bag, those of earlier recorders included.
+    repaired : list of str
+        Files of crashed recorders this writer rewrote complete when it opened the bag.
+
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        info: dict[str, Any] | None = None,
+        *,
+        action_topic: str = ACTION_TOPIC,
+        observation_topic: str = OBSERVATION_TOPIC,
+        fsync: bool = True,
+    ) -> None:
+        from mcap.writer import CompressionType
+        from mcap.writer import Writer as McapWriter
+
+        self.path = Path(path)
+        self.action_topic = action_topic
+        self.observation_topic = observation_topic
+        self.fsync = bool(fsync)
+        self.repaired: list[str] = []
+        self._topics: dict[str, tuple[str, int, str]] = {}  # topic -> (type, channel, qos)
+        self._schemas: dict[str, tuple[int, Any]] = {}  # type -> (schema id, encoder)
+        self._counts: dict[str, int] = {}  # messages per topic, whole bag
+        self._types: dict[str, str] = {}  # topic -> type, whole bag
+        self._files: list[str] = []
+        self._committed: dict[str, int] = {}
+        self._finished: list[str] = []
+        self._custom: dict[str, str] = {}
+        self._t_min, self._t_max = 2**63 - 1, 0
+        self._file_counts: list[dict[str, Any]] = []
+        self.n_trajectories = 0
+        self._closed = False
+        if (self.path / "metadata.yaml").exists():
+            self._open_existing()
+        elif self.path.exists() and any(self.path.iterdir()):
+            raise BagError(f"{self.path} exists, is not empty and has no metadata.yaml")
+        self.path.mkdir(parents=True, exist_ok=True)
+        self._custom.update({"gdpsr.format": FORMAT, "gdpsr.version": VERSION})
+        for key, value in (info or {}).items():
+            self._custom[f"gdpsr.{key}"] = json.dumps(value, sort_keys=True, default=str)
+        name = f"{self.path.name or 'bag'}_{len(self._files)}.mcap"
+        while (self.path / name).exists():  # a stray file is never overwritten
+            name = f"{self.path.name or 'bag'}_{len(self._files)}_{time.time_ns()}.mcap"
+        self._name = name
+        self._file = open(self.path / name, "xb")  # noqa: SIM115 - closed in close()
+        self._sync = _BackgroundSync(self._file.fileno()) if self.fsync else None
+        self._mcap = McapWriter(self._file, chunk_size=1 << 40, compression=CompressionType.ZSTD)
+        self._mcap.start(profile="ros2", library="gdpsr recording")
+        self._files.append(name)
+        self._file_counts.append({"path": name, "message_count": 0, "t_min": 2**63 - 1,
+                                  "t_max": 0})  # fmt: skip
+        self.register(action_topic, ACTION_TYPE, qos=_STEP_QOS_YAML)
+        self.register(observation_topic, OBSERVATION_TYPE, qos=_STEP_QOS_YAML)
+        self._metadata_time = -float("inf")
+        self._commit(metadata=True)  # the new file is in metadata.yaml before any message
+
+    # ---- opening -----------------------------------------------------------------------
+    def _open_existing(self) -> None:
+        meta, per_file, finished = _read_records(self.path)
+        records = [r for recs in per_file for r in recs]
+        trajectories, _, _, _ = _trajectories_from(records, self.path)
+        if len(trajectories) < meta["n_trajectories"]:
+            raise BagError(
+                f"{self.path}: {len(trajectories)} trajectories readable, "
+                f"{meta['n_trajectories']} were committed; refusing it"
+            )
+        for name, recs, done in zip(meta["files"], per_file, finished, strict=True):
+            if not done:
+                self._rewrite_complete(self.path / name, recs)
+                self.repaired.append(name)
+        self._files = list(meta["files"])
+        self._finished = list(self._files)
+        self._custom = {k: str(v) for k, v in meta["custom"].items()}
+        self.n_trajectories = len(trajectories)
+        for name, recs in zip(self._files, per_file, strict=True):
+            fc = {"path": name, "message_count": len(recs), "t_min": 2**63 - 1, "t_max": 0}
+            for r in recs:
+                self._counts[r.topic] = self._counts.get(r.topic, 0) + 1
+                self._types[r.topic] = r.schema_name
+                fc["t_min"] = min(fc["t_min"], r.log_time)
+                fc["t_max"] = max(fc["t_max"], r.log_time)
+            self._t_min, self._t_max = min(self._t_min, fc["t_min"]), max(self._t_max, fc["t_max"])
+            self._file_counts.append(fc)
+            self._committed[name] = (self.path / name).stat().st_size
+
+    @staticmethod
+    def _rewrite_complete(path: Path, records: Sequence[_Record]) -> None:
+        """Rewrite a crashed recorder's file with its complete records and a summary."""
+        from mcap.writer import CompressionType
+        from mcap.writer import Writer as McapWriter
+
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                w = McapWriter(f, compression=CompressionType.ZSTD)
+                w.start(profile="ros2", library="gdpsr recording (repaired)")
+                schemas: dict[tuple[str, bytes], int] = {}
+                channels: dict[str, int] = {}
+                for r in records:
+                    key = (r.schema_name, r.schema_data)
+                    if key not in schemas:
+                        schemas[key] = w.register_schema(r.schema_name, "ros2msg", r.schema_data)
+                    if r.topic not in channels:
+                        channels[r.topic] = w.register_channel(
+                            r.topic, "cdr", schemas[key], r.channel_metadata
+                        )
+                    w.add_message(channels[r.topic], r.log_time, r.data, r.publish_time,
+                                  r.sequence)  # fmt: skip
+                w.finish()
+                f.flush()
+                os.fsync(f.fileno())
+            os.chmod(tmp, 0o644)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+    # ---- writing -------------------------------------------------------------------------
+    def register(
+        self, topic: str, msg_type: str, schema_text: str | None = None, qos: str = ""
+    ) -> None:
+        """Declare ``topic`` with messages of ``msg_type`` (``pkg/msg/Name``).
+
+        ``schema_text`` (``ros2msg`` with dependencies) defaults to the one built from the
+        installed ``.msg`` files. Registering a topic again with the same type does nothing.
+        """
+        from mcap_ros2._dynamic import serialize_dynamic
+
+        if topic in self._topics:
+            if self._topics[topic][0] != msg_type:
+                raise ValueError(f"topic {topic} is already recorded as {self._topics[topic][0]}")
+            return
+        if msg_type not in self._schemas:
+            text = schema_text if schema_text is not None else message_definition(msg_type)
+            schema_id = self._mcap.register_schema(msg_type, "ros2msg", text.encode())
+            encoders = serialize_dynamic(msg_type, text)
+            if msg_type not in encoders:
+                raise ValueError(f"cannot build an encoder for {msg_type}")
+            self._schemas[msg_type] = (schema_id, encoders[msg_type])
+        metadata = {"offered_qos_profiles": qos} if qos else {}
+        channel = self._mcap.register_channel(
+            topic, "cdr", self._schemas[msg_type][0], metadata=metadata
+        )
+        self._topics[topic] = (msg_type, channel, qos)
+        self._types[topic] = msg_type
+
+    def write(
+        self,
+        topic: str,
+        msg_type: str,
+        msg: Any,
+        time_ns: int | None = None,
+        sequence: int = 0,
+    ) -> None:
+        """Write one message: a ROS message object, a dict of its fields, or its CDR bytes.
+
+        Bytes (e.g. as published or taken, see :mod:`gdpsr_env.ros.wire`) are written as they
+        are. It reaches the disk with the next :meth:`write_trajectory` (or :meth:`flush`).
+        """
+        if self._closed:
+            raise ValueError("the bag writer is closed")
+        self.register(topic, msg_type)
+        _, channel, _ = self._topics[topic]
+        data = msg if isinstance(msg, bytes) else self._schemas[msg_type][1](msg)
+        t = time.time_ns() if time_ns is None else int(time_ns)
+        self._mcap.add_message(channel, t, data, t, sequence)
+        self._counts[topic] = self._counts.get(topic, 0) + 1
+        fc = self._file_counts[-1]
+        fc["message_count"] += 1
+        fc["t_min"], fc["t_max"] = min(fc["t_min"], t), max(fc["t_max"], t)
+        self._t_min, self._t_max = min(self._t_min, t), max(self._t_max, t)
+
+    def write_trajectory(self, messages: Iterable[tuple[str, Any, int]]) -> int:
+        """Write one completed trajectory and commit it; return its number in the bag.
+
+        ``messages``: ``(msg_type, msg, time_ns)`` in order, Action and Observation types only
+        (see :func:`trajectory_messages`); they go to the action and observation topics.
+        """
+        number = self.n_trajectories + 1
+        for msg_type, msg, t in messages:
+            topic = self.action_topic if msg_type == ACTION_TYPE else self.observation_topic
+            if msg_type not in (ACTION_TYPE, OBSERVATION_TYPE):
+                raise ValueError(f"not a trajectory message type: {msg_type}")
+            self.write(topic, msg_type, msg, t, sequence=number)
+        self.n_trajectories = number
+        self._commit()
+        return number
+
+    def flush(self) -> None:
+        """Commit what was written so far (without counting a trajectory), metadata included."""
+        self._commit(metadata=True)
+
+    def _commit(self, metadata: bool = False) -> None:
+        self._mcap.flush()  # in the OS's hands: a crash of this process loses nothing now
+        due = metadata or time.monotonic() - self._metadata_time >= METADATA_INTERVAL
+        if self._sync is not None:
+            if due:  # the metadata counts only what is on disk
+                self._sync.drain()
+                os.fsync(self._file.fileno())
+            else:
+                self._sync.request()
+        # Read only by _write_metadata, which runs after a full sync (or with fsync off).
+        self._committed[self._name] = self._file.tell()
+        if due:
+            self._write_metadata()
+
+    def _write_metadata(self) -> None:
+        custom = dict(self._custom)
+        custom["gdpsr.trajectories"] = str(self.n_trajectories)
+        custom["gdpsr.committed"] = json.dumps(self._committed, sort_keys=True)
+        custom["gdpsr.finished"] = json.dumps(self._finished)
+        count = sum(self._counts.values())
+        start = self._t_min if count else 0
+        duration = max(0, self._t_max - self._t_min) if count else 0
+        topics = []
+        for topic in sorted(self._types):
+            qos = self._topics.get(topic, ("", 0, ""))[2]
+            topics.append({
+                "topic_metadata": {
+                    "name": topic, "type": self._types[topic], "serialization_format": "cdr",
+                    "offered_qos_profiles": qos, "type_description_hash": "",
+                },
+                "message_count": self._counts.get(topic, 0),
+            })  # fmt: skip
+        files = []
+        for fc in self._file_counts:
+            n = fc["message_count"]
+            files.append({
+                "path": fc["path"],
+                "starting_time": {"nanoseconds_since_epoch": fc["t_min"] if n else 0},
+                "duration": {"nanoseconds": max(0, fc["t_max"] - fc["t_min"]) if n else 0},
+                "message_count": n,
+            })  # fmt: skip
+        doc = {"rosbag2_bagfile_information": {
+            "version": ROSBAG2_VERSION,
+            "storage_identifier": "mcap",
+            "relative_file_paths": list(self._files),
+            "duration": {"nanoseconds": duration},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": count,
+            "topics_with_message_count": topics,
+            "compression_format": "",
+            "compression_mode": "",
+            "files": files,
+            "custom_data": custom,
+            "ros_distro": "jazzy",
+        }}  # fmt: skip
+        # libyaml's emitter when PyYAML has it: rewriting the metadata after every trajectory
+        # with the pure-Python one cost ~9 ms, more than the step loop of the trajectory.
+        dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+        text = yaml.dump(doc, Dumper=dumper, sort_keys=False)
+        _atomic_write_text(self.path / "metadata.yaml", text, self.fsync)
+        if self.fsync:
+            _fsync_dir(self.path)
+        self._metadata_time = time.monotonic()
+
+    def close(self) -> None:
+        """Finish the MCAP file (summary, footer) and the metadata; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._sync is not None:
+            self._sync.stop()  # a failed background sync is retried by the fsync below
+        self._mcap.finish()
+        self._file.flush()
+        if self.fsync:
+            os.fsync(self._file.fileno())
+        self._committed[self._name] = self._file.tell()
+        self._file.close()
+        self._finished.append(self._name)
+        self._write_metadata()
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

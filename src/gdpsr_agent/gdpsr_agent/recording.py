@@ -20,8 +20,8 @@ many bytes of each file were committed; it is rewritten when a writer opens and 
 while recording, at most every :data:`gdpsr_agent.recorder.METADATA_INTERVAL` seconds
 (rewriting it after every trajectory would cost more than the trajectory's steps). A file
 shorter than its committed size (truncated) or with a damaged record inside it (corrupted) is
-refused with :class:`BagError` and nothing is written; past the committed mark of an unfinished file, the records up to the
-first incomplete one are read, as after any crash.
+refused with :class:`BagError` and nothing is written; past the committed mark of an
+unfinished file, the records up to the first incomplete one are read, as after any crash.
 
 The writer is :class:`gdpsr_agent.recorder.BagWriter`. Extra topics (e.g. visualisation
 markers) can be recorded with its :meth:`~gdpsr_agent.recorder.BagWriter.write`; their

@@ -9,6 +9,8 @@ import sys
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # each test starts the benchmark program
+
 
 def test_bench_runs_the_in_process_sections_and_writes_their_report(tmp_path):
     out = tmp_path / "BENCH.md"

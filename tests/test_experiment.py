@@ -234,6 +234,7 @@ def test_dask_equals_local(tiny_result):
 
 
 # -------------------------------------------------------------------------------------- CLI
+@pytest.mark.slow
 def test_cli_smoke(tmp_path):
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     out = tmp_path / "exp"
@@ -358,6 +359,7 @@ def test_paired_differences_match_by_run():
     assert table.splitlines()[3] == "| 200 | +0.400 ± 0.200 |"
 
 
+@pytest.mark.slow
 def test_cli_aggregates_existing_csv(tiny_result, tmp_path):
     write_results(tiny_result, tmp_path / "a")
     out = tmp_path / "b"
@@ -425,6 +427,7 @@ def test_reuse_refuses_another_experiment(tmp_path):
         run_experiment(tiny_spec(runs=1), reuse=[r])
 
 
+@pytest.mark.slow
 def test_cli_reuse_continues_into_the_same_folder(tmp_path):
     """--reuse DIR --out DIR: the earlier runs stay (also in partial.csv), the rest are run."""
     out = tmp_path / "exp"
@@ -461,6 +464,7 @@ def test_cli_reuse_continues_into_the_same_folder(tmp_path):
         assert runs[(x.method, x.run)].points == x.points
 
 
+@pytest.mark.slow
 def test_cli_sigterm_ends_the_workers_and_keeps_the_finished_runs(tmp_path):
     """SIGTERM (e.g. from `timeout`) to a parallel experiment: exit 130 at once, no worker
     process left computing, and the finished runs in partial.csv for --reuse."""
@@ -512,6 +516,7 @@ def test_cli_sigterm_ends_the_workers_and_keeps_the_finished_runs(tmp_path):
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 def test_cli_through_ros_runs_the_nodes(tmp_path):
     """--through-ros: the same experiment through the env and agent nodes over DDS."""
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}

@@ -21,14 +21,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 
 from gdpsr_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from gdpsr_agent.learner import GoalDirectedLearner
 from gdpsr_agent.params import learner_kwargs
 from gdpsr_agent.recorder import BagWriter, trajectory_messages
-from gdpsr_agent.recording import ACTION_TYPE, OBSERVATION_TYPE, BagContents, read_bag
+from gdpsr_agent.recording import ACTION_TYPE, OBSERVATION_TYPE
+from gdpsr_agent.resume import merged, plan_resume
 from gdpsr_agent.ros.episode_node import EpisodeNode
 from gdpsr_agent.ros.markers import EpisodeMarkers
 from gdpsr_agent.ros.snapshot import policy_to_snapshot
@@ -301,67 +301,18 @@ class AgentNode(EpisodeNode):
     def _resume_sources(self) -> None:
         """Choose the checkpoint and the bag to resume from, and read them."""
         p = self.p
-        ckpt_dir = Path(p["checkpoint_dir"]) if p["checkpoint_dir"] else None
-        bag = p["bag_path"]
-        if bag == "off":
-            self.bag_path = None
-        elif bag:
-            self.bag_path = Path(bag)
-        else:
-            self.bag_path = ckpt_dir / "bag" if ckpt_dir is not None else None
-        ckpt, load_bag = p["load_checkpoint"], p["load_bag"]
-        if p["resume"]:
-            if not ckpt and ckpt_dir is not None and (ckpt_dir / "checkpoint.json").exists():
-                ckpt = str(ckpt_dir / "checkpoint")
-            if not load_bag and self.bag_path is not None and self.bag_path.exists():
-                load_bag = str(self.bag_path)
-        if (
-            self.bag_path is not None
-            and (self.bag_path / "metadata.yaml").exists()
-            and not (load_bag and Path(load_bag).resolve() == self.bag_path.resolve())
-        ):
-            raise ValueError(
-                f"bag {self.bag_path} already holds a recording: resume from it "
-                "(-p resume:=true or load_bag) or record elsewhere (bag_path)"
-            )
-        self._resume_checkpoint = ckpt
-        self._resume_bag = load_bag
-        self._preloaded = load_checkpoint(ckpt) if ckpt else None
-        self._preloaded_bag: BagContents | None = read_bag(load_bag) if load_bag else None
-        if ckpt or load_bag:
-            n_c = len(self._preloaded[1]) if self._preloaded else 0
-            n_b = len(self._preloaded_bag.trajectories) if self._preloaded_bag else 0
-            self.get_logger().info(
-                f"resuming from checkpoint {ckpt or '-'} ({n_c} trajectories) and bag "
-                f"{load_bag or '-'} ({n_b} trajectories)"
-            )
-
-    def _merged_resume(self) -> tuple[GoalDirectedLearner, list] | None:
-        """The learner and every trajectory to resume with (checkpoint, then the bag's rest)."""
-        if self._preloaded is None and self._preloaded_bag is None:
-            return None
-        learner, trajectories = (
-            self._preloaded[:2] if self._preloaded is not None else (self.learner, [])
+        self._resume = plan_resume(
+            p["checkpoint_dir"], p["bag_path"], p["load_checkpoint"], p["load_bag"], p["resume"]
         )
-        if self._preloaded_bag is not None:
-            b = self._preloaded_bag
-            info = b.info
-            s = self.session
-            sizes = (info.get("n_actions"), info.get("n_observations"))
-            if sizes != (s.n_actions, s.n_observations):
-                raise CheckpointError(
-                    f"bag {self._resume_bag} is for {sizes[0]} actions and {sizes[1]} "
-                    f"observations; this world has {s.n_actions} and {s.n_observations}"
-                )
-            common = min(len(trajectories), len(b.trajectories))
-            for i in range(common):
-                if not _same_trajectory(trajectories[i], b.trajectories[i]):
-                    raise CheckpointError(
-                        f"checkpoint {self._resume_checkpoint} and bag {self._resume_bag} "
-                        f"disagree at trajectory {i + 1}: not from the same run"
-                    )
-            trajectories = list(trajectories) + list(b.trajectories[common:])
-        return learner, trajectories
+        self.bag_path = self._resume.bag_path
+        r = self._resume
+        if r.resumes:
+            n_c = len(r.preloaded[1]) if r.preloaded else 0
+            n_b = len(r.preloaded_bag.trajectories) if r.preloaded_bag else 0
+            self.get_logger().info(
+                f"resuming from checkpoint {r.checkpoint or '-'} ({n_c} trajectories) and bag "
+                f"{r.bag or '-'} ({n_b} trajectories)"
+            )
 
     def _open_recorder(self) -> None:
         """Open the recording bag and bring it level with the session's trajectories."""
@@ -479,11 +430,11 @@ class AgentNode(EpisodeNode):
     def on_session(self) -> None:
         """Resume from the start-up checkpoint and/or bag, if any, then start recording."""
         try:
-            merged = self._merged_resume()
-            if merged is not None:
-                source = " + ".join(x for x in (self._resume_checkpoint, self._resume_bag) if x)
-                self._install_checkpoint(source, *merged)
-            self._preloaded = self._preloaded_bag = None  # free them
+            s = self.session
+            resumed = merged(self._resume, self.learner, s.n_actions, s.n_observations)
+            if resumed is not None:
+                self._install_checkpoint(self._resume.source, *resumed)
+            self._resume.preloaded = self._resume.preloaded_bag = None  # free them
             self._open_recorder()
         except (CheckpointError, ValueError, OSError) as exc:
             self.halted = f"not resuming: {exc}"
@@ -732,15 +683,6 @@ class AgentNode(EpisodeNode):
             response.success, response.message = False, f"load refused: {exc}"
             self.get_logger().error(response.message)
         return response
-
-
-def _same_trajectory(a: Any, b: Any) -> bool:
-    return (
-        bool(a.terminal) == bool(b.terminal)
-        and np.array_equal(a.actions, b.actions)
-        and np.array_equal(a.observations, b.observations)
-        and np.array_equal(a.rewards, b.rewards)
-    )
 
 
 def main(args: list[str] | None = None) -> int:

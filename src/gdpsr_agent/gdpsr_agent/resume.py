@@ -1,0 +1,157 @@
+"""Resuming an agent: which checkpoint and bag to start from, and merging what they hold.
+
+The agent node's ``checkpoint_dir``, ``bag_path``, ``load_checkpoint``, ``load_bag`` and
+``resume`` parameters decide where the run records and what it resumes from
+(:func:`plan_resume`); once the world is known, :func:`merged` gives the learner and every
+trajectory to resume with: the checkpoint's, then the bag's trajectories beyond them (a bag
+records every trajectory as it completes, a checkpoint only at its save). Numpy only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gdpsr_agent.checkpoint import CheckpointError, load_checkpoint
+from gdpsr_agent.learner import GoalDirectedLearner
+from gdpsr_agent.recording import BagContents, read_bag
+from gdpsr_agent.trajectory import Trajectory
+
+__all__ = ["ResumePlan", "merged", "plan_resume", "same_trajectory"]
+
+
+@dataclass
+class ResumePlan:
+    """Where a run records, and what it resumes from (read already).
+
+    Attributes
+    ----------
+    bag_path : Path or None
+        The bag to record to (None: no recording).
+    checkpoint, bag : str or None
+        The checkpoint prefix and the bag resumed from.
+    preloaded : tuple or None
+        :func:`~gdpsr_agent.checkpoint.load_checkpoint`'s result for ``checkpoint``.
+    preloaded_bag : BagContents or None
+        :func:`~gdpsr_agent.recording.read_bag`'s result for ``bag``.
+
+    """
+
+    bag_path: Path | None
+    checkpoint: str | None = None
+    bag: str | None = None
+    preloaded: tuple | None = None
+    preloaded_bag: BagContents | None = None
+
+    @property
+    def resumes(self) -> bool:
+        """Whether there is anything to resume from."""
+        return self.preloaded is not None or self.preloaded_bag is not None
+
+    @property
+    def source(self) -> str:
+        """The checkpoint and the bag resumed from, for messages."""
+        return " + ".join(x for x in (self.checkpoint, self.bag) if x)
+
+
+def plan_resume(
+    checkpoint_dir: str,
+    bag_path: str,
+    load_checkpoint_prefix: str,
+    load_bag: str,
+    resume: bool,
+) -> ResumePlan:
+    """Choose the bag to record to and the checkpoint and bag to resume from, and read them.
+
+    ``bag_path`` "off" records nothing, "" records to ``checkpoint_dir/bag`` (if a
+    ``checkpoint_dir`` is given); with ``resume`` an empty ``load_checkpoint_prefix`` /
+    ``load_bag`` means the checkpoint of ``checkpoint_dir`` and the recording bag, where they
+    exist.
+
+    Raises
+    ------
+    ValueError
+        The recording bag already holds a recording that is not resumed from (it would be
+        appended to by a different run).
+    CheckpointError, BagError
+        A checkpoint or bag that cannot be read.
+
+    """
+    ckpt_dir = Path(checkpoint_dir) if checkpoint_dir else None
+    if bag_path == "off":
+        record = None
+    elif bag_path:
+        record = Path(bag_path)
+    else:
+        record = ckpt_dir / "bag" if ckpt_dir is not None else None
+    ckpt, bag = load_checkpoint_prefix, load_bag
+    if resume:
+        if not ckpt and ckpt_dir is not None and (ckpt_dir / "checkpoint.json").exists():
+            ckpt = str(ckpt_dir / "checkpoint")
+        if not bag and record is not None and record.exists():
+            bag = str(record)
+    if (
+        record is not None
+        and (record / "metadata.yaml").exists()
+        and not (bag and Path(bag).resolve() == record.resolve())
+    ):
+        raise ValueError(
+            f"bag {record} already holds a recording: resume from it "
+            "(-p resume:=true or load_bag) or record elsewhere (bag_path)"
+        )
+    return ResumePlan(
+        record,
+        ckpt or None,
+        bag or None,
+        load_checkpoint(ckpt) if ckpt else None,
+        read_bag(bag) if bag else None,
+    )
+
+
+def same_trajectory(a: Trajectory, b: Trajectory) -> bool:
+    """Whether two trajectories are the same steps."""
+    return (
+        bool(a.terminal) == bool(b.terminal)
+        and np.array_equal(a.actions, b.actions)
+        and np.array_equal(a.observations, b.observations)
+        and np.array_equal(a.rewards, b.rewards)
+    )
+
+
+def merged(
+    plan: ResumePlan, fresh: GoalDirectedLearner, n_actions: int, n_observations: int
+) -> tuple[GoalDirectedLearner, list[Trajectory]] | None:
+    """The learner and every trajectory to resume with, or None when nothing is resumed.
+
+    The checkpoint's learner and trajectories (``fresh`` and none without a checkpoint), then
+    the bag's trajectories beyond them; both must describe a world of ``n_actions`` actions
+    and ``n_observations`` observations and agree where they overlap.
+
+    Raises
+    ------
+    CheckpointError
+        The bag is for another world, or it and the checkpoint are not from the same run.
+
+    """
+    if not plan.resumes:
+        return None
+    learner, trajectories = plan.preloaded[:2] if plan.preloaded is not None else (fresh, [])
+    b = plan.preloaded_bag
+    if b is not None:
+        sizes = (b.info.get("n_actions"), b.info.get("n_observations"))
+        if sizes != (n_actions, n_observations):
+            raise CheckpointError(
+                f"bag {plan.bag} is for {sizes[0]} actions and {sizes[1]} "
+                f"observations; this world has {n_actions} and {n_observations}"
+            )
+        common = min(len(trajectories), len(b.trajectories))
+        for i in range(common):
+            if not same_trajectory(trajectories[i], b.trajectories[i]):
+                raise CheckpointError(
+                    f"checkpoint {plan.checkpoint} and bag {plan.bag} "
+                    f"disagree at trajectory {i + 1}: not from the same run"
+                )
+        trajectories = list(trajectories) + list(b.trajectories[common:])
+    return learner, trajectories

@@ -46,7 +46,9 @@ def test_resume_takes_the_checkpoint_then_the_bags_later_trajectories(tmp_path, 
     assert plan.checkpoint == str(tmp_path / "checkpoint") and plan.bag == str(tmp_path / "bag")
     loaded, trajs = merged(plan, None, 4, 16)
     assert loaded.n_trajectories_ == 30 and len(trajs) == 36
-    assert all(np.array_equal(a.actions, b.actions) for a, b in zip(trajs, trajectories))
+    assert all(
+        np.array_equal(a.actions, b.actions) for a, b in zip(trajs, trajectories, strict=True)
+    )
     with pytest.raises(CheckpointError, match="this world has 5 and 16"):
         merged(plan, None, 5, 16)
 

@@ -29,6 +29,7 @@ from gdpsr_agent.trajectory import Trajectory, pack
 __all__ = [
     "FQI_PARAM_NAMES",
     "GoalDirectedLearner",
+    "QActingMixin",
     "build_transitions",
     "fit_q_function",
     "recent_trajectories",
@@ -185,7 +186,54 @@ def fit_q_function(
 
 
 # -------------------------------------------------------------------------------------- learner
-class GoalDirectedLearner:
+class QActingMixin:
+    """Acting with a planned Q ensemble: what the learning loop and the nodes call.
+
+    For a learner with ``mode`` ("adaptive" | "regular"), ``epsilon``, ``n_actions``,
+    ``trajectories_`` and, once planned, a filter ``model_`` and a Q ensemble ``q_`` over
+    ``[state..., action]``: :class:`GoalDirectedLearner` (TPSR states) and the rivals of
+    :mod:`gdpsr_agent.lab.rivals` (other states) act the same way.
+    """
+
+    @property
+    def is_planned(self) -> bool:
+        """Whether a model and a Q ensemble are available (at least one plan ran)."""
+        return hasattr(self, "q_")
+
+    @property
+    def n_trajectories_(self) -> int:
+        """Trajectories received so far."""
+        return len(getattr(self, "trajectories_", ()))
+
+    def behaviour_policy(self) -> QPolicy:
+        """Return the policy for the next batch.
+
+        Uniform random until the first plan and always in regular mode; epsilon-greedy on
+        ``Q(b, .)`` afterwards in adaptive mode.
+        """
+        if self.mode == "adaptive" and self.is_planned:
+            return EpsilonGreedyPolicy(self.epsilon)
+        return UniformRandomPolicy()
+
+    def greedy_policy(self) -> GreedyPolicy:
+        """Return the policy being learned, ``argmax_a Q(b, a)``."""
+        return GreedyPolicy()
+
+    def q_values(self, states) -> np.ndarray:
+        """Q-values ``(N, n_actions)`` of states under the last plan."""
+        if not self.is_planned:
+            raise ValueError("not planned yet: call partial_fit / plan first")
+        return q_values_flat(self.q_, states, int(self.n_actions))
+
+    def sample(self, world, n: int, rng=None) -> list[Trajectory]:
+        """Sample ``n`` trajectories with the current behaviour policy."""
+        policy = self.behaviour_policy()
+        if policy.uses_values:
+            return sample_trajectories(world, policy, self.model_, self.q_, n, rng)
+        return sample_trajectories(world, policy, None, None, n, rng)
+
+
+class GoalDirectedLearner(QActingMixin):
     """TPSR model plus FQI policy, learned online from batches of trajectories.
 
     ``partial_fit`` stores a batch and, in ``"adaptive"`` mode, *relearns* (online TPSR update
@@ -330,16 +378,6 @@ class GoalDirectedLearner:
                 )
         return trajectories
 
-    @property
-    def is_planned(self) -> bool:
-        """Whether a model and a Q ensemble are available (at least one plan ran)."""
-        return hasattr(self, "q_")
-
-    @property
-    def n_trajectories_(self) -> int:
-        """Trajectories received so far."""
-        return len(getattr(self, "trajectories_", ()))
-
     # ------------------------------------------------------------------------ learning
     def partial_fit(self, trajectories, plan: bool | None = None) -> GoalDirectedLearner:
         """Store a batch of trajectories; relearn and replan unless told otherwise.
@@ -418,34 +456,6 @@ class GoalDirectedLearner:
         for key, value in self.timings_.items():
             self.total_timings_[key] += value
         return self
-
-    # ----------------------------------------------------------------------- acting
-    def behaviour_policy(self) -> QPolicy:
-        """Return the policy for the next batch.
-
-        Uniform random until the first plan and always in regular mode; epsilon-greedy on
-        ``Q(b, .)`` afterwards in adaptive mode.
-        """
-        if self.mode == "adaptive" and self.is_planned:
-            return EpsilonGreedyPolicy(self.epsilon)
-        return UniformRandomPolicy()
-
-    def greedy_policy(self) -> GreedyPolicy:
-        """Return the policy being learned, ``argmax_a Q(b, a)``."""
-        return GreedyPolicy()
-
-    def q_values(self, states) -> np.ndarray:
-        """Q-values ``(N, n_actions)`` of TPSR states under the last plan."""
-        if not self.is_planned:
-            raise ValueError("not planned yet: call partial_fit / plan first")
-        return q_values_flat(self.q_, states, int(self.n_actions))
-
-    def sample(self, world, n: int, rng=None) -> list[Trajectory]:
-        """Sample ``n`` trajectories with the current behaviour policy."""
-        policy = self.behaviour_policy()
-        if policy.uses_values:
-            return sample_trajectories(world, policy, self.model_, self.q_, n, rng)
-        return sample_trajectories(world, policy, None, None, n, rng)
 
     # ------------------------------------------------------------ parameters, checkpoints
     def get_params(self, deep: bool = True) -> dict:

@@ -28,10 +28,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from gdpsr_agent.fqi import q_values_flat
-from gdpsr_agent.learner import fit_q_function, recent_trajectories
-from gdpsr_agent.loop import sample_trajectories
-from gdpsr_agent.policies import EpsilonGreedyPolicy, GreedyPolicy, QPolicy, UniformRandomPolicy
+from gdpsr_agent.learner import QActingMixin, fit_q_function, recent_trajectories
 from gdpsr_agent.trajectory import Trajectory
 
 __all__ = [
@@ -242,14 +239,15 @@ class BeliefFeatures(FeatureMap):
         return states, n_faults
 
 
-class FeatureFQILearner:
+class FeatureFQILearner(QActingMixin):
     """Fitted Q iteration on a fixed feature map of the history, learned online.
 
     The rival counterpart of :class:`~gdpsr_agent.learner.GoalDirectedLearner`, with the same
     interface as far as :func:`~gdpsr_agent.loop.run_learning` is concerned
-    (``partial_fit``, ``plan``, ``sample``, ``behaviour_policy``, ``model_``, ``q_``): only
-    the state changes, so there is nothing to relearn, and each plan filters the stored
-    trajectories with ``features`` and runs the same fitted Q iteration.
+    (``partial_fit``, ``plan``, ``model_``, ``q_``, and the acting of
+    :class:`~gdpsr_agent.learner.QActingMixin`): only the state changes, so there is nothing
+    to relearn, and each plan filters the stored trajectories with ``features`` and runs the
+    same fitted Q iteration.
 
     Parameters
     ----------
@@ -334,16 +332,6 @@ class FeatureFQILearner:
         self.timings_ = {"relearn": 0.0, "filter": 0.0, "fqi": 0.0, "replan": 0.0}
         self.total_timings_ = dict(self.timings_)
 
-    @property
-    def is_planned(self) -> bool:
-        """Whether a Q ensemble is available."""
-        return hasattr(self, "q_")
-
-    @property
-    def n_trajectories_(self) -> int:
-        """Trajectories received so far."""
-        return len(getattr(self, "trajectories_", ()))
-
     # ------------------------------------------------------------------------ learning
     def partial_fit(self, trajectories, plan: bool | None = None) -> FeatureFQILearner:
         """Store a batch; replan now unless told otherwise (default: in adaptive mode)."""
@@ -402,30 +390,6 @@ class FeatureFQILearner:
         for key, value in self.timings_.items():
             self.total_timings_[key] += value
         return self
-
-    # ----------------------------------------------------------------------- acting
-    def behaviour_policy(self) -> QPolicy:
-        """Uniform random until the first plan and in regular mode, else epsilon-greedy."""
-        if self.mode == "adaptive" and self.is_planned:
-            return EpsilonGreedyPolicy(self.epsilon)
-        return UniformRandomPolicy()
-
-    def greedy_policy(self) -> GreedyPolicy:
-        """Return the policy being learned, ``argmax_a Q(features, a)``."""
-        return GreedyPolicy()
-
-    def q_values(self, states) -> np.ndarray:
-        """Q-values ``(N, n_actions)`` of feature vectors under the last plan."""
-        if not self.is_planned:
-            raise ValueError("not planned yet: call partial_fit / plan first")
-        return q_values_flat(self.q_, states, int(self.n_actions))
-
-    def sample(self, world, n: int, rng=None) -> list[Trajectory]:
-        """Sample ``n`` trajectories with the current behaviour policy."""
-        policy = self.behaviour_policy()
-        if policy.uses_values:
-            return sample_trajectories(world, policy, self.model_, self.q_, n, rng)
-        return sample_trajectories(world, policy, None, None, n, rng)
 
 
 def make_rival(

@@ -235,11 +235,10 @@ class FittedQIteration:
         # [s', a'] of non-terminal transitions (terminal ones are not bootstrapped). Both are
         # rows [state, action] of the distinct states among s and s'; each is evaluated once
         # per iteration and its values shared. Many transitions lead to the same state (every
-        # trajectory starts at b1, paths repeat, and s_t is s'_{t-1}), so on GW-25 this is
-        # about a third of the rows of evaluating both sets, with identical values. The trees
-        # compare float32 inputs (scikit-learn casts X to float32 to fit and to evaluate), so
-        # states are told apart in float32: states equal there share every leaf and every
-        # Q-value, and on GW-25 that leaves 60 % of the float64-distinct ones.
+        # trajectory starts at b1, paths repeat, and s_t is s'_{t-1}), so this is a fraction
+        # of the rows of evaluating both sets, with identical values. The trees compare
+        # float32 inputs (scikit-learn casts X to float32 to fit and to evaluate), so states
+        # are told apart in float32: states equal there share every leaf and every Q-value.
         live = np.flatnonzero(~terminals)
         distinct, which = np.unique(
             np.vstack([states, next_states[live]]).astype(np.float32), axis=0, return_inverse=True
@@ -352,10 +351,9 @@ class _ExtraTrees:
             # random_state=seed).fit(X, y) builds (scikit-learn 1.9's BaseDecisionTree._fit
             # for these settings: squared error, random splits over all features, one sample
             # per leaf at least, no depth limit, no pruning), without the estimator's
-            # per-fit checks and set-up (about 5 % of a GW-25 run). The tree draws its
-            # randomness from RandomState(seed); re-seeding one instance gives exactly that
-            # state in 2 us instead of the ~125 us of a new one. Tested bit for bit against
-            # ExtraTreesRegressor.fit.
+            # per-fit checks and set-up (BENCHMARKS.md, FQI). The tree draws its randomness
+            # from RandomState(seed); re-seeding one instance gives exactly that state, far
+            # cheaper than a new one. Tested bit for bit against ExtraTreesRegressor.fit.
             self._random_state.seed(seed)
             splitter = RandomSplitter(MSE(1, n), n_features, 1, 0.0, self._random_state, None)
             tree_ = Tree(n_features, np.ones(1, dtype=np.intp), 1)

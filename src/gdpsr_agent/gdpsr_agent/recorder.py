@@ -435,8 +435,8 @@ class BagWriter:
             "custom_data": custom,
             "ros_distro": "jazzy",
         }}  # fmt: skip
-        # libyaml's emitter when PyYAML has it: rewriting the metadata after every trajectory
-        # with the pure-Python one cost ~9 ms, more than the step loop of the trajectory.
+        # libyaml's emitter when PyYAML has it: the pure-Python one can cost more than the
+        # steps of the trajectory whose metadata it rewrites.
         dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
         text = yaml.dump(doc, Dumper=dumper, sort_keys=False)
         _atomic_write_text(self.path / "metadata.yaml", text, self.fsync)

@@ -618,7 +618,7 @@ class AgentNode(EpisodeNode):
     def _save(self, prefix: str) -> tuple[str, int]:
         # The learner only changes under the learning lock; the session's trajectories are
         # copied under the session lock, and the file is written without it, so acting does
-        # not wait for the disk (~25 ms at 600 trajectories, after every plan).
+        # not wait for the disk (a save follows every plan).
         with self._learn_lock:
             with self._lock:
                 trajectories = list(self.session.trajectories)

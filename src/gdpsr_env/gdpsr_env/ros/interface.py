@@ -46,8 +46,8 @@ TELEMETRY_QOS = qos_profile_sensor_data
 
 #: Event callbacks of every publisher and subscription of the nodes: rclpy's default
 #: incompatible-QoS and incompatible-type handlers are not registered. Each adds a waitable
-#: that every executor wake-up visits (about 11 µs each here; the agent had 14 and the env 8,
-#: which made the env<->agent step 15-20 % slower). A peer whose QoS or type does not match
-#: still gets rclpy's (or rclcpp's) warning on its own side, and `scripts/topic` keeps them.
+#: that every executor wake-up visits, which slows the env<->agent step measurably. A peer
+#: whose QoS or type does not match still gets rclpy's (or rclcpp's) warning on its own
+#: side, and `scripts/topic` keeps them.
 PUBLISHER_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
 SUBSCRIPTION_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)

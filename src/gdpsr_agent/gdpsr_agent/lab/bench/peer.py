@@ -1,0 +1,99 @@
+"""Section ``peer``: our learner on PSRToolbox's gridworld next to PSRToolbox's own numbers.
+
+The world is the builtin ``psrtoolbox52``, transcribed from PSRToolbox's ``GridWorld.java``.
+"""
+
+from __future__ import annotations
+
+from gdpsr_agent.lab.bench.common import say
+from gdpsr_agent.tools.launch import ROOT
+
+PEER_MAP = ROOT.parent / "shared" / "peer" / "psrtoolbox-gridworld.map"
+#: PSRToolbox's own numbers on its gridworld (../shared/peer/README.md): random exploration
+#: then plan, TPSR rank 5, 10 seeds, success of 100 greedy episodes of length 11.
+PEER_NUMBERS = {100: (0.094, 0.185, 9.0), 200: (0.124, 0.233, 23.0), 300: (0.209, 0.271, 39.0)}
+
+
+def bench_peer(args) -> dict:
+    """Our learner on PSRToolbox's gridworld (read from ../shared/peer), both modes."""
+    from gdpsr_agent.lab import registry as ex
+    from gdpsr_env.oracle import mdp_success, pomdp_value
+
+    if not PEER_MAP.is_file():
+        say(f"[peer] {PEER_MAP} not found: skipped")
+        return {}
+    world = str(PEER_MAP)
+    pomdp = ex.load_problem(world)
+    opt = pomdp_value(pomdp)
+    oracle = {
+        "mdp": float(mdp_success(pomdp).value),
+        "pomdp": float(opt),
+        "pomdp_exact": bool(opt.exact),
+    }
+    say(
+        f"[peer] {PEER_MAP.name}: {pomdp.n_states} states, MDP {oracle['mdp']:.3f}, POMDP "
+        f"{oracle['pomdp']:.3f} ({'exact' if opt.exact else 'bound'})"
+    )
+    spec = ex.ExperimentSpec(
+        world=world,
+        curves=[("regular", None), ("adaptive", 0.2)],
+        budget=300,
+        eval_every=100,
+        runs=args.peer_runs,
+        seed=args.seed,
+    )
+    result = ex.run_experiment(spec, jobs=1, oracle=oracle)
+    curves = result.summary()["curves"]
+    for c in curves:
+        cells = ", ".join(
+            f"{n}: {m:.3f} ± {s:.3f}"
+            for n, m, s in zip(c["trajectories"], c["mean"], c["std"], strict=True)
+        )
+        say(
+            f"[peer] ours {c['mode']:8s} ({c['runs']} runs, {c['seconds_per_run']:.1f} s/run):"
+            f" {cells}"
+        )
+    say(
+        "[peer] PSRToolbox random-then-plan: "
+        + ", ".join(f"{n}: {m:.3f} ± {s:.3f} ({t:.0f} s)" for n, (m, s, t) in PEER_NUMBERS.items())
+    )
+    return {"oracle": oracle, "curves": curves, "runs": args.peer_runs}
+
+
+def report(res: dict, args) -> str:
+    """The section's markdown (empty without its numbers)."""
+    L: list[str] = []
+    if res.get("peer"):
+        p = res["peer"]
+        L += [
+            "## Our learner on PSRToolbox's gridworld",
+            "",
+            "World read from `../shared/peer/psrtoolbox-gridworld.map` (not copied into this "
+            f"repository): MDP bound {p['oracle']['mdp']:.3f}, POMDP optimum "
+            f"{p['oracle']['pomdp']:.3f}. Success = fraction of 100 greedy test episodes of "
+            "length 11 reaching G, mean ± std over runs.",
+            "",
+            "| learner | 100 traj. | 200 traj. | 300 traj. | s per run |",
+            "|---|---|---|---|---|",
+            "| PSRToolbox, random then plan (rank 5, 10 seeds) | "
+            + " | ".join(f"{m:.3f} ± {s:.3f}" for m, s, _ in PEER_NUMBERS.values())
+            + " | 39 |",
+            "| PSRToolbox, goal-directed | diverged (~1e194), crashed at 150-180 | | | |",
+        ]
+        for c in p["curves"]:
+            vals = dict(zip(c["trajectories"], zip(c["mean"], c["std"], strict=True), strict=True))
+            name = (
+                "ours, regular (random then plan, rank 3)"
+                if c["mode"] == "regular"
+                else f"ours, goal-directed ε = {c['epsilon']:g}"
+            )
+            L.append(
+                f"| {name} ({c['runs']} runs) | "
+                + " | ".join(
+                    f"{vals[n][0]:.3f} ± {vals[n][1]:.3f}" if n in vals else ""
+                    for n in (100, 200, 300)
+                )
+                + f" | {c['seconds_per_run']:.1f} |"
+            )
+        L.append("")
+    return "\n".join(L)

@@ -6,24 +6,21 @@ The world is the builtin ``psrtoolbox52``, transcribed from PSRToolbox's ``GridW
 from __future__ import annotations
 
 from gdpsr_agent.lab.bench.common import say
-from gdpsr_agent.tools.launch import ROOT
 
-PEER_MAP = ROOT.parent / "shared" / "peer" / "psrtoolbox-gridworld.map"
-#: PSRToolbox's own numbers on its gridworld (../shared/peer/README.md): random exploration
-#: then plan, TPSR rank 5, 10 seeds, success of 100 greedy episodes of length 11.
+#: The builtin world: PSRToolbox's gridworld, transcribed from its GridWorld.java.
+PEER_WORLD = "psrtoolbox52"
+#: PSRToolbox's own numbers on its gridworld: random exploration then plan, TPSR rank 5,
+#: 10 seeds, success of 100 greedy episodes of length 11.
 PEER_NUMBERS = {100: (0.094, 0.185, 9.0), 200: (0.124, 0.233, 23.0), 300: (0.209, 0.271, 39.0)}
 
 
 def bench_peer(args) -> dict:
-    """Our learner on PSRToolbox's gridworld (read from ../shared/peer), both modes."""
+    """Our learner on PSRToolbox's gridworld (the builtin world psrtoolbox52), both modes."""
     from gdpsr_agent.lab import registry as ex
     from gdpsr_env.oracle import mdp_success, pomdp_value
+    from gdpsr_env.worlds import load_world
 
-    if not PEER_MAP.is_file():
-        say(f"[peer] {PEER_MAP} not found: skipped")
-        return {}
-    world = str(PEER_MAP)
-    pomdp = ex.load_problem(world)
+    pomdp = load_world(PEER_WORLD)
     opt = pomdp_value(pomdp)
     oracle = {
         "mdp": float(mdp_success(pomdp).value),
@@ -31,11 +28,11 @@ def bench_peer(args) -> dict:
         "pomdp_exact": bool(opt.exact),
     }
     say(
-        f"[peer] {PEER_MAP.name}: {pomdp.n_states} states, MDP {oracle['mdp']:.3f}, POMDP "
+        f"[peer] {PEER_WORLD}: {pomdp.n_states} states, MDP {oracle['mdp']:.3f}, POMDP "
         f"{oracle['pomdp']:.3f} ({'exact' if opt.exact else 'bound'})"
     )
     spec = ex.ExperimentSpec(
-        world=world,
+        world=PEER_WORLD,
         curves=[("regular", None), ("adaptive", 0.2)],
         budget=300,
         eval_every=100,
@@ -68,8 +65,8 @@ def report(res: dict, args) -> str:
         L += [
             "## Our learner on PSRToolbox's gridworld",
             "",
-            "World read from `../shared/peer/psrtoolbox-gridworld.map` (not copied into this "
-            f"repository): MDP bound {p['oracle']['mdp']:.3f}, POMDP optimum "
+            "World: the builtin world `psrtoolbox52`, transcribed from PSRToolbox's "
+            f"`GridWorld.java`: MDP bound {p['oracle']['mdp']:.3f}, POMDP optimum "
             f"{p['oracle']['pomdp']:.3f}. Success = fraction of 100 greedy test episodes of "
             "length 11 reaching G, mean ± std over runs.",
             "",

@@ -73,8 +73,9 @@ def bench_fig2(args) -> dict:
         "measured_minutes": sum(wall.values()) / 60,
         "measured_runs": min(measured.values(), default=0),
     }
-    # GW-47's runs 0-9 find no goal; a run that does takes several times longer. The committed
-    # 100-run Figure 2(d) carries its own times: the 100-run figure with GW-47 at that mix.
+    # A GW-47 run's time depends on whether its exploration finds the goal, so the runs
+    # measured need not have 100 runs' mix; the committed 100-run Figure 2(d) carries its own
+    # times: the 100-run figure with GW-47 at that mix.
     committed = ROOT / "docs" / "results" / "fig2d" / "summary.json"
     if committed.is_file():
         curves = json.loads(committed.read_text())["curves"]

@@ -34,10 +34,10 @@ def bench_ros(args) -> dict:
     say(f"[ros] adaptive gw25 run of {args.ros_budget} trajectories in-process ...")
     local = ex.execute_task(task)
     say(f"[ros] in-process: {local.seconds:.1f} s, success {local.points[-1][1]:.2f}")
-    # Both sides are timed `ros_repeats` times and count their fastest run (a run's time
-    # swings by a third with the load of a shared machine, the DDS round trips most). The
-    # nodes seed themselves and learn in lockstep (sync_learning), so every repeat through
-    # ROS learns the same trajectories; each is replayed in-process from its own checkpoint.
+    # Both sides are timed `ros_repeats` times and count their fastest run (the machine's
+    # load only ever adds time). The nodes seed themselves and learn in lockstep
+    # (sync_learning), so every repeat through ROS learns the same trajectories; each is
+    # replayed in-process from its own checkpoint.
     repeats = max(1, int(args.ros_repeats))
     ros_runs, replays = [], []
     for rep in range(repeats):
@@ -182,8 +182,8 @@ def _dds_steps(args, run_dir: Path, record: bool) -> dict:
     try:
         launch.start("env")
         # The agent starts once this watcher hears the env (its latched status): otherwise a
-        # slow discovery between the two (here 0.1 s or 2.5 s, about half and half) can let
-        # the agent finish the window before the watcher hears a status.
+        # slow discovery between the two can let the agent finish the window before the
+        # watcher hears a status.
         t0 = time.perf_counter()
         while not seen and time.perf_counter() - t0 < 60:
             if launch.dead():

@@ -95,7 +95,7 @@ def brand_stream(
             svd.add_columns(change.n_new_histories)
             # A timed batch's update runs `repeats` times from the same factors (the update
             # replaces them, it never writes into them) and counts its fastest run: the
-            # times are a few ms, and one run's can be off by a third on a shared machine.
+            # machine's load only ever adds time.
             saved = (svd.U, svd.S, svd.V, svd.n_updates)
             times = []
             for _ in range(repeats if timed else 1):

@@ -1,5 +1,6 @@
 """Model-validity diagnostics: exact for the POMDP's own PSR, improving with data."""
 
+import numpy as np
 import pytest
 
 from gdpsr_agent.lab.model_quality import diagnose, exact_model
@@ -24,13 +25,15 @@ def test_the_exact_psr_is_a_valid_model_with_the_true_likelihood(name):
 
 
 def test_a_wrong_model_is_measured_as_wrong():
-    world = load_world("tiger", max_steps=11)
+    world = load_world("gw25")
     exact = exact_model(world)
-    model = TPSRModel(b1=exact.b1, b_inf=exact.b_inf, B=exact.B[:, ::-1])  # observations swapped
+    wrong = np.roll(exact.B, 1, axis=1)  # every wall code predicted as the next one's
+    model = TPSRModel(b1=exact.b1, b_inf=exact.b_inf, B=wrong)
     q = diagnose(model, world, random_data(world, 200, 1), smooth=0.0)
     assert q.tv > 0.2 and q.loglik < q.true_loglik - 0.1
 
 
+@pytest.mark.slow
 def test_a_learned_tpsr_predicts_better_with_more_data():
     world = load_world("tiger", max_steps=11)
     held_out, data = random_data(world, 300, 2), random_data(world, 3000, 3)

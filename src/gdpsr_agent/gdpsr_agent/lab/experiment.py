@@ -219,7 +219,8 @@ def ros_run(task: RunTask, run_dir: Path, timeout: float = 3600.0) -> RunResult:
     the run is the same learning loop as in-process but not the same random numbers.
     """
     from gdpsr_agent.recording import ACTION_TOPIC
-    from gdpsr_agent.tools.demo import Watcher, write_params
+    from gdpsr_agent.ros.status_client import StatusClient
+    from gdpsr_agent.tools.demo import write_params
     from gdpsr_agent.tools.launch import Launch
     from gdpsr_agent.tools.watch import first_message_ns, read_statuses, success_curve
 
@@ -241,7 +242,7 @@ def ros_run(task: RunTask, run_dir: Path, timeout: float = 3600.0) -> RunResult:
     params = run_dir / "params.yaml"
     write_params(params, ns, run_dir)
     launch = Launch(run_dir, params)
-    watcher = Watcher()
+    watcher = StatusClient("gdpsr_experiment")
     t0, launched_ns = time.perf_counter(), time.time_ns()
     try:
         launch.start("env")

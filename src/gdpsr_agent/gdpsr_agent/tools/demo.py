@@ -13,12 +13,12 @@ import argparse
 import json
 import os
 import sys
-import threading
 import time
 from pathlib import Path
 
 import yaml
 
+from gdpsr_agent.ros.status_client import StatusClient
 from gdpsr_agent.tools.launch import ROOT, Launch
 
 
@@ -104,73 +104,6 @@ def write_params(path: Path, args: argparse.Namespace, run_dir: Path) -> None:
     path.write_text(yaml.safe_dump(params, sort_keys=False))
 
 
-class Watcher:
-    """Collects the agent's learning status and the runner's result in this process."""
-
-    def __init__(self) -> None:
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-
-        from gdpsr_env.ros import interface as itf
-        from gdpsr_msgs.msg import EvaluationResult, LearningStatus
-
-        self.context = rclpy.context.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node("gdpsr_demo", context=self.context)
-        self.lock = threading.Lock()
-        self.statuses: list = []
-        self.result = None
-        self.node.create_subscription(
-            LearningStatus, itf.LEARNING_STATUS_TOPIC, self._status, itf.LATCHED_QOS
-        )
-        self.node.create_subscription(
-            EvaluationResult, "runner/result", self._result, itf.LATCHED_QOS
-        )
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:  # the context is shut down at the end
-            pass
-
-    def _status(self, msg) -> None:
-        with self.lock:
-            self.statuses.append(msg)
-
-    def _result(self, msg) -> None:
-        with self.lock:
-            self.result = msg
-
-    def latest(self):
-        """The last status received, or None."""
-        with self.lock:
-            return self.statuses[-1] if self.statuses else None
-
-    def call_save(self, path: str, timeout: float = 60.0):
-        """Call ``agent/save`` and return the response (None on timeout)."""
-        from gdpsr_msgs.srv import SaveModel
-
-        client = self.node.create_client(SaveModel, "agent/save")
-        if not client.wait_for_service(timeout_sec=timeout):
-            return None
-        future = client.call_async(SaveModel.Request(path=path))
-        deadline = time.monotonic() + timeout
-        while not future.done() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        return future.result() if future.done() else None
-
-    def close(self) -> None:
-        """Stop spinning, join the spinning thread, then release the node and the context."""
-        self.executor.shutdown(timeout_sec=2.0)
-        self.context.try_shutdown()
-        self.thread.join(timeout=5.0)
-        self.node.destroy_node()
-
-
 def progress_line(t0: float, s, budget: int) -> str:
     """One line of progress from a LearningStatus."""
     success = (
@@ -200,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     )
 
     launch = Launch(run_dir, params)
-    watcher = Watcher()
+    watcher = StatusClient("gdpsr_demo")
     t0 = time.monotonic()
     code = 1
     try:

@@ -26,7 +26,6 @@ import io
 import math
 import os
 import sys
-import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -180,32 +179,6 @@ def render(statuses: Sequence[Any], env_status: Any | None, width: int = 100) ->
     return buf.getvalue()
 
 
-class History:
-    """The statuses received so far (a LearningStatus is kept when it differs), thread-safe."""
-
-    def __init__(self, keep: int = 10000) -> None:
-        self._lock = threading.Lock()
-        self._keep = keep
-        self.statuses: list[Any] = []
-        self.env_status: Any | None = None
-
-    def add_learning(self, msg: Any) -> None:
-        """Record a LearningStatus."""
-        with self._lock:
-            self.statuses.append(msg)
-            del self.statuses[: -self._keep]
-
-    def add_env(self, msg: Any) -> None:
-        """Record an EnvStatus."""
-        with self._lock:
-            self.env_status = msg
-
-    def snapshot(self) -> tuple[list[Any], Any | None]:
-        """Copies of what was received."""
-        with self._lock:
-            return list(self.statuses), self.env_status
-
-
 # ---- bags -------------------------------------------------------------------------------------
 def read_statuses(path: str | Path, namespace: str = "") -> list[tuple[str, Any]]:
     """The statuses of a recorded rosbag2 folder, ``("learning" | "env", message)`` pairs.
@@ -230,44 +203,28 @@ def replay(events: Sequence[tuple[str, Any]], upto: int) -> tuple[list[Any], Any
 
 
 # ---- live -------------------------------------------------------------------------------------
-def _emit(history: History, width: int) -> None:
-    statuses, env = history.snapshot()
-    sys.stdout.write(render(statuses, env, width))
+def _emit(client: Any, width: int) -> None:
+    sys.stdout.write(render(*client.snapshot(), width))
     sys.stdout.flush()
 
 
 def run_live(args: argparse.Namespace) -> int:
     """Subscribe to the statuses and show them until Ctrl-C (or the requested frames)."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-    from rclpy.node import Node
+    from gdpsr_agent.ros.status_client import StatusClient
 
-    from gdpsr_env.ros import interface as itf
-    from gdpsr_msgs.msg import EnvStatus, LearningStatus
-
-    history = History()
-    rclpy.init()
-    node = Node("gdpsr_watch", namespace=args.namespace or "")
-    node.create_subscription(
-        LearningStatus, itf.LEARNING_STATUS_TOPIC, history.add_learning, itf.LATCHED_QOS
-    )
-    node.create_subscription(EnvStatus, itf.ENV_STATUS_TOPIC, history.add_env, itf.LATCHED_QOS)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    code = 0
+    client = StatusClient("gdpsr_watch", namespace=args.namespace or "", keep=10000)
     live = None
     try:
         if args.once:
             deadline = time.monotonic() + args.timeout
-            while rclpy.ok() and time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.1)
-                statuses, env = history.snapshot()
+            while client.context.ok() and time.monotonic() < deadline:
+                statuses, env = client.snapshot()
                 if statuses and env is not None:
                     break
-            statuses, env = history.snapshot()
-            _emit(history, args.width)
-            code = 0 if statuses or env is not None else 1
-            return code
+                time.sleep(0.1)
+            statuses, env = client.snapshot()
+            _emit(client, args.width)
+            return 0 if statuses or env is not None else 1
         interactive = sys.stdout.isatty() and not args.frames
         if interactive:
             from rich.live import Live
@@ -275,29 +232,23 @@ def run_live(args: argparse.Namespace) -> int:
             live = Live(build([], None), refresh_per_second=4, transient=False)
             live.start()
         frames = 0
-        next_frame = time.monotonic()
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.05)
-            if time.monotonic() < next_frame:
-                continue
-            next_frame += args.period
+        while client.context.ok():
+            time.sleep(args.period)
             if live is not None:
-                live.update(build(*history.snapshot()))
+                live.update(build(*client.snapshot()))
             else:
-                _emit(history, args.width)
+                _emit(client, args.width)
                 sys.stdout.write("\n")
                 frames += 1
                 if args.frames and frames >= args.frames:
                     break
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except KeyboardInterrupt:
         pass
     finally:
         if live is not None:
             live.stop()
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return code
+        client.close()
+    return 0
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:

@@ -147,7 +147,8 @@ def _dds_steps(args, run_dir: Path, record: bool) -> dict:
     ``record``: the agent records its bag (the default whenever ``checkpoint_dir`` is set, as
     here), or ``bag_path:=off``.
     """
-    from gdpsr_agent.tools.demo import Watcher, write_params
+    from gdpsr_agent.ros.status_client import StatusClient
+    from gdpsr_agent.tools.demo import write_params
     from gdpsr_agent.tools.launch import Launch
     from gdpsr_env.ros import interface as itf
     from gdpsr_msgs.msg import EnvStatus
@@ -171,7 +172,7 @@ def _dds_steps(args, run_dir: Path, record: bool) -> dict:
     )
     params = run_dir / "params.yaml"
     write_params(params, ns, run_dir)
-    launch, watcher = Launch(run_dir, params), Watcher()
+    launch, watcher = Launch(run_dir, params), StatusClient("gdpsr_bench")
     seen: list[tuple[float, int, int]] = []
     watcher.node.create_subscription(
         EnvStatus,

@@ -21,7 +21,7 @@ import numpy as np
 
 from gdpsr_agent.forest import FlatForest
 from gdpsr_agent.fqi import FittedQIteration, q_values_flat
-from gdpsr_agent.loop import sample_trajectories
+from gdpsr_agent.loop import evaluate, sample_trajectories
 from gdpsr_agent.policies import EpsilonGreedyPolicy, GreedyPolicy, QPolicy, UniformRandomPolicy
 from gdpsr_agent.tpsr import OnlineTPSR, TPSRModel
 from gdpsr_agent.trajectory import Trajectory, pack
@@ -231,6 +231,12 @@ class QActingMixin:
         if policy.uses_values:
             return sample_trajectories(world, policy, self.model_, self.q_, n, rng)
         return sample_trajectories(world, policy, None, None, n, rng)
+
+    def success_rate(self, world, n_episodes: int = 100, rng=None) -> float:
+        """Success rate of the greedy policy over ``n_episodes`` fresh episodes."""
+        if not self.is_planned:
+            raise ValueError("not planned yet: call partial_fit / plan first")
+        return evaluate(world, self.model_, self.q_, n_episodes, rng)
 
 
 class GoalDirectedLearner(QActingMixin):

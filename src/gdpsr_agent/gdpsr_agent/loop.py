@@ -10,7 +10,7 @@ only; the agent node runs the same learner one episode at a time over ROS.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -23,7 +23,15 @@ from gdpsr_agent.trajectory import Trajectory
 if TYPE_CHECKING:  # the learner imports this module
     from gdpsr_agent.learner import GoalDirectedLearner
 
-__all__ = ["LearningPoint", "evaluate", "run_learning", "sample_trajectories"]
+__all__ = [
+    "EpisodeStates",
+    "LearningPoint",
+    "TPSRStates",
+    "evaluate",
+    "run_episodes",
+    "run_learning",
+    "sample_trajectories",
+]
 
 
 def _q_or_zeros(
@@ -81,6 +89,105 @@ def sample_trajectories(
         In episode order; each ends at the goal (``terminal``) or at the step limit.
 
     """
+    use_values = bool(getattr(policy, "uses_values", True))
+    if use_values and (model is None or forest is None):
+        raise ValueError(f"{policy!r} chooses from Q-values: it needs a model and a forest")
+    if not use_values:
+        model = forest = None
+    n_actions = getattr(getattr(world, "pomdp", world), "n_actions", None)
+    if model is not None and n_actions is not None and model.n_actions != n_actions:
+        raise ValueError(f"the model has {model.n_actions} actions, the world {n_actions}")
+    # a world without n_actions is refused by run_episodes before the states are used
+    return run_episodes(world, policy, TPSRStates(model, forest, n_actions or 1), n, rng)
+
+
+class EpisodeStates(Protocol):
+    """The agent's state of many lockstep episodes, as :func:`run_episodes` drives it."""
+
+    def start(self, n: int) -> None:
+        """Begin ``n`` episodes."""
+
+    def q_values(self, idx: np.ndarray, steps_taken: int) -> np.ndarray:
+        """``(len(idx), A)`` action values of the running episodes ``idx``."""
+
+    def advance(
+        self,
+        idx: np.ndarray,
+        steps_taken: int,
+        actions: np.ndarray,
+        observations: np.ndarray,
+        terminal: np.ndarray,
+    ) -> None:
+        """Update episodes ``idx`` after their step number ``steps_taken``.
+
+        Columns ``< steps_taken`` of the ``(n, max_steps)`` arrays are filled; ``terminal`` is
+        this step's flag.
+        """
+
+
+class TPSRStates:
+    """Filtered TPSR states and a Q ensemble over them (:class:`EpisodeStates`).
+
+    Every step re-filters the prefixes with the model's own batch filter: the states seen while
+    acting are then exactly those FQI is trained on (``T <= max_steps`` keeps it cheap). With no
+    model or forest every value is zero.
+    """
+
+    def __init__(self, model: TPSRModel | None, forest: FlatForest | None, n_actions: int):
+        self.model = model
+        self.forest = forest
+        self.n_actions = int(n_actions)
+        self.states: np.ndarray | None = None
+
+    def start(self, n: int) -> None:
+        """Every episode starts at the model's initial state."""
+        model = self.model
+        self.states = None if model is None else np.tile(np.asarray(model.b1, np.float64), (n, 1))
+
+    def q_values(self, idx: np.ndarray, steps_taken: int) -> np.ndarray:
+        """The forest's values of the episodes' states (zeros without a forest)."""
+        here = None if self.states is None else self.states[idx]
+        return _q_or_zeros(self.forest, here, idx.size, self.n_actions)
+
+    def advance(self, idx, steps_taken, actions, observations, terminal) -> None:
+        """Re-filter the prefixes of episodes ``idx``."""
+        if self.states is not None:
+            t = int(steps_taken)
+            prefix, _ = self.model.filter_batch(
+                actions[idx, :t], observations[idx, :t], np.full(idx.size, t)
+            )
+            self.states[idx] = prefix[:, t]
+
+
+def run_episodes(
+    world, policy: QPolicy, states: EpisodeStates, n: int, rng=None
+) -> list[Trajectory]:
+    """Run ``n`` episodes in lockstep, choosing actions with ``policy`` from ``states``' values.
+
+    Each step asks ``states`` for the values of every running episode at once, draws the
+    actions, steps the world and lets ``states`` update.
+
+    Parameters
+    ----------
+    world : POMDP or BatchSimulator
+        A POMDP (a :class:`~gdpsr_env.pomdp.BatchSimulator` of ``n`` episodes is made for it) or
+        a BatchSimulator with ``n`` episodes (kept, e.g. for a non-stationary world).
+    policy : QPolicy
+        Picks the actions from the values.
+    states : EpisodeStates
+        The agent's state of every episode (e.g. :class:`TPSRStates`).
+    n : int
+        Number of episodes.
+    rng : int, numpy.random.Generator or None
+        Seeds the world and the policy (two independent child streams); a BatchSimulator
+        passed as ``world`` keeps its own random stream.
+
+    Returns
+    -------
+    list of Trajectory
+        In episode order; each ends at the goal (``terminal``) or at the step limit.
+
+    """
     from gdpsr_env.pomdp import POMDP, BatchSimulator
 
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
@@ -96,31 +203,22 @@ def sample_trajectories(
         sim = BatchSimulator(world, n, seed=env_rng)
     else:
         raise ValueError(f"world must be a POMDP or a BatchSimulator, got {type(world).__name__}")
-    use_values = bool(getattr(policy, "uses_values", True))
-    if use_values and (model is None or forest is None):
-        raise ValueError(f"{policy!r} chooses from Q-values: it needs a model and a forest")
-    if not use_values:
-        model = forest = None
 
     sim.reset()
     pomdp = sim.pomdp
-    n_actions, max_steps = pomdp.n_actions, int(pomdp.max_steps)
-    if model is not None and model.n_actions != n_actions:
-        raise ValueError(f"the model has {model.n_actions} actions, the world {n_actions}")
+    max_steps = int(pomdp.max_steps)
     acts = np.full((n, max_steps), -1, dtype=np.int64)
     obs = np.full((n, max_steps), -1, dtype=np.int64)
     rews = np.zeros((n, max_steps))
     lengths = np.zeros(n, dtype=np.int64)
     reached = np.zeros(n, dtype=bool)
-    states = None if model is None else np.tile(np.asarray(model.b1, dtype=np.float64), (n, 1))
     chosen = np.zeros(n, dtype=np.int64)
+    states.start(n)
     for t in range(max_steps):
         idx = np.flatnonzero(sim.active)
         if idx.size == 0:
             break
-        here = None if states is None else states[idx]
-        q = _q_or_zeros(forest, here, idx.size, n_actions)
-        a = policy.select(q, policy_rng)
+        a = policy.select(states.q_values(idx, t), policy_rng)
         chosen[:] = 0
         chosen[idx] = a
         o, r, term, _ = sim.step(chosen)
@@ -129,13 +227,7 @@ def sample_trajectories(
         rews[idx, t] = r[idx]
         lengths[idx] += 1
         reached[idx] = term[idx]
-        if states is not None:
-            # Re-filter the prefixes with the model's own batch filter: the states seen while
-            # acting are then exactly those FQI is trained on (T <= max_steps keeps it cheap).
-            prefix, _ = model.filter_batch(
-                acts[idx, : t + 1], obs[idx, : t + 1], np.full(idx.size, t + 1)
-            )
-            states[idx] = prefix[:, t + 1]
+        states.advance(idx, t + 1, acts, obs, term)
     return [
         Trajectory(acts[i, : lengths[i]], obs[i, : lengths[i]], rews[i, : lengths[i]], reached[i])
         for i in range(n)
@@ -283,7 +375,7 @@ def run_learning(
         if n_done >= next_eval or n_done >= budget:
             learner.plan()
             eval_rng = np.random.default_rng(eval_ss.spawn(1)[0])
-            success = evaluate(world, learner.model_, learner.q_, n_eval, eval_rng)
+            success = learner.success_rate(world, n_eval, eval_rng)
             points.append((n_done, success))
             while next_eval <= n_done:
                 next_eval += int(eval_every)

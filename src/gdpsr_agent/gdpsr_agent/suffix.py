@@ -1,0 +1,410 @@
+"""A variable-order Markov predictive model of action-outcome histories, and planning on it.
+
+:class:`SuffixModel` predicts the next *outcome* of an action from the recent history: the
+outcome is the observation, marked terminal when the step ended the episode (so reaching the
+goal is predicted like any observation, not censored). Its states are the nodes of a suffix
+tree: every context of at most ``max_depth`` action-outcome pairs seen in the data, the start of
+an episode being a token of its own, with predictions smoothed from each context towards its
+one-shorter suffix (interpolated Dirichlet smoothing, as in variable-order Markov models and
+PPM), so rarely seen long contexts borrow from well-seen short ones. A history's state is its
+deepest context in the tree: the state update is deterministic, and the model is a proper
+predictive model (non-negative predictions that sum to one at every history).
+
+:func:`plan_values` solves the finite-horizon control problem on that model exactly, by value
+iteration with expected backups over all nodes (every outcome weighted by its predicted
+probability, not one sampled successor), optionally with a count-based exploration bonus
+(optimism for rarely tried context-actions). :class:`SuffixStates` tracks the contexts of many
+episodes for the lockstep sampler of :mod:`gdpsr_agent.loop`. Numpy only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from gdpsr_agent.trajectory import Trajectory
+
+__all__ = ["SuffixModel", "SuffixPlan", "SuffixStates", "plan_values"]
+
+#: Token of the start of an episode (pairs are non-negative integers).
+START = -1
+_ROOT_PSEUDOCOUNT = 1e-3
+
+
+def _positive_int(value, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+class SuffixModel:
+    """Variable-order Markov model of outcomes given action-outcome histories.
+
+    Parameters
+    ----------
+    n_actions, n_observations : int
+        Alphabet sizes. Outcomes are ``o`` (the episode goes on) and ``n_observations + o``
+        (the step entered a terminal state).
+    max_depth : int, default=3
+        Longest context, in tokens (action-outcome pairs and the start token).
+    smoothing : float, default=4.0
+        Dirichlet weight ``alpha`` of the shorter context:
+        ``p(y | c, a) = (N(c, a, y) + alpha p(y | c', a)) / (N(c, a) + alpha)`` with ``c'`` the
+        context ``c`` without its oldest token. Larger values trust long contexts later.
+
+    Attributes
+    ----------
+    n_nodes_ : int
+        Contexts in the tree (the empty context is node 0).
+    counts_ : numpy.ndarray
+        ``(n_nodes_, A, Y)`` outcome counts per context and action.
+    reward_sums_ : numpy.ndarray
+        ``(n_nodes_, A, Y)`` sum of the rewards received with those outcomes.
+    n_trajectories_ : int
+        Trajectories counted.
+    max_length_ : int
+        Longest trajectory counted.
+
+    """
+
+    def __init__(
+        self,
+        n_actions: int,
+        n_observations: int,
+        max_depth: int = 3,
+        smoothing: float = 4.0,
+    ) -> None:
+        self.n_actions = n_actions
+        self.n_observations = n_observations
+        self.max_depth = max_depth
+        self.smoothing = smoothing
+
+    # ---------------------------------------------------------------------------- helpers
+    @property
+    def n_outcomes(self) -> int:
+        """Outcome alphabet size ``Y = 2 n_observations``."""
+        return 2 * int(self.n_observations)
+
+    def outcome(self, observation: int, terminal: bool) -> int:
+        """The outcome symbol of an observation received with or without termination."""
+        return int(observation) + (int(self.n_observations) if terminal else 0)
+
+    def token(self, action: int, outcome: int) -> int:
+        """The context token of one action-outcome pair."""
+        return int(action) * self.n_outcomes + int(outcome)
+
+    def push(self, context: tuple, action: int, outcome: int) -> tuple:
+        """The context after one more pair (the oldest tokens beyond ``max_depth`` dropped)."""
+        return (*context, self.token(action, outcome))[-int(self.max_depth) :]
+
+    def _validate(self) -> None:
+        _positive_int(self.n_actions, "n_actions")
+        _positive_int(self.n_observations, "n_observations")
+        _positive_int(self.max_depth, "max_depth")
+        smoothing = float(self.smoothing)
+        if not np.isfinite(smoothing) or smoothing <= 0:
+            raise ValueError(f"smoothing must be a positive number, got {self.smoothing!r}")
+
+    def _initialise(self) -> None:
+        self._validate()
+        self.index_: dict[tuple, int] = {(): 0}
+        self.keys_: list[tuple] = [()]
+        shape = (64, int(self.n_actions), self.n_outcomes)
+        self._counts = np.zeros(shape)
+        self._rewards = np.zeros(shape)
+        self.n_trajectories_ = 0
+        self.max_length_ = 0
+
+    def _node(self, key: tuple) -> int:
+        i = self.index_.get(key)
+        if i is None:
+            i = len(self.keys_)
+            if i == self._counts.shape[0]:  # grow by doubling: amortised O(1) per node
+                self._counts = np.concatenate([self._counts, np.zeros_like(self._counts)])
+                self._rewards = np.concatenate([self._rewards, np.zeros_like(self._rewards)])
+            self.index_[key] = i
+            self.keys_.append(key)
+        return i
+
+    @property
+    def n_nodes_(self) -> int:
+        """Contexts in the tree."""
+        return len(self.keys_)
+
+    @property
+    def counts_(self) -> np.ndarray:
+        """``(n_nodes_, A, Y)`` outcome counts."""
+        return self._counts[: self.n_nodes_]
+
+    @property
+    def reward_sums_(self) -> np.ndarray:
+        """``(n_nodes_, A, Y)`` reward sums."""
+        return self._rewards[: self.n_nodes_]
+
+    # ---------------------------------------------------------------------------- learning
+    def partial_fit(self, trajectories: Sequence[Trajectory]) -> SuffixModel:
+        """Count the outcomes of ``trajectories`` in every suffix of their contexts."""
+        if not hasattr(self, "index_"):
+            self._initialise()
+        n_a, n_o = int(self.n_actions), int(self.n_observations)
+        for i, tr in enumerate(trajectories):
+            if not isinstance(tr, Trajectory):
+                raise ValueError(f"item {i} is a {type(tr).__name__}, not a Trajectory")
+            if len(tr) and (tr.actions.max() >= n_a or tr.observations.max() >= n_o):
+                raise ValueError(f"trajectory {i} has an action or observation out of range")
+        for tr in trajectories:
+            context: tuple = (START,)
+            n = len(tr)
+            for t in range(n):
+                a = int(tr.actions[t])
+                y = self.outcome(tr.observations[t], tr.terminal and t == n - 1)
+                r = float(tr.rewards[t])
+                for k in range(len(context) + 1):
+                    node = self._node(context[len(context) - k :])
+                    self._counts[node, a, y] += 1.0
+                    self._rewards[node, a, y] += r
+                context = self.push(context, a, y)
+            self.n_trajectories_ += 1
+            self.max_length_ = max(self.max_length_, n)
+        return self
+
+    def fit(self, trajectories: Sequence[Trajectory]) -> SuffixModel:
+        """Forget everything, then count ``trajectories``."""
+        self._initialise()
+        return self.partial_fit(trajectories)
+
+    # ---------------------------------------------------------------------------- prediction
+    def node(self, context: tuple) -> int:
+        """The deepest node of the tree that is a suffix of ``context`` (its state)."""
+        if not hasattr(self, "index_"):
+            raise ValueError("not fitted: call fit / partial_fit first")
+        index = self.index_
+        for k in range(len(context), 0, -1):
+            i = index.get(context[len(context) - k :])
+            if i is not None:
+                return i
+        return 0
+
+    def depths(self) -> np.ndarray:
+        """``(n_nodes_,)`` context length of every node."""
+        return np.fromiter((len(k) for k in self.keys_), dtype=np.int64, count=self.n_nodes_)
+
+    def parents(self) -> np.ndarray:
+        """``(n_nodes_,)`` node of each context without its oldest token (the root: itself)."""
+        index = self.index_
+        return np.fromiter(
+            (index[k[1:]] if k else 0 for k in self.keys_), dtype=np.int64, count=self.n_nodes_
+        )
+
+    def predictions(self) -> tuple[np.ndarray, np.ndarray]:
+        """Smoothed outcome probabilities and expected rewards of every node.
+
+        Returns
+        -------
+        probabilities : numpy.ndarray
+            ``(n_nodes_, A, Y)``; every ``[node, a]`` row sums to one.
+        rewards : numpy.ndarray
+            ``(n_nodes_, A, Y)`` mean reward received with each outcome (the shorter
+            context's where this one never saw it).
+
+        """
+        N, S = self.counts_, self.reward_sums_
+        depth, parent = self.depths(), self.parents()
+        Y = self.n_outcomes
+        alpha = float(self.smoothing)
+        P = np.empty_like(N)
+        R = np.empty_like(N)
+        root = N[0]
+        total = root.sum(axis=1, keepdims=True)
+        P[0] = (root + _ROOT_PSEUDOCOUNT) / (total + _ROOT_PSEUDOCOUNT * Y)
+        R[0] = np.where(root > 0, S[0] / np.maximum(root, 1.0), 0.0)
+        for d in range(1, int(depth.max()) + 1):  # parents are one level up: done already
+            nodes = np.flatnonzero(depth == d)
+            n, par = N[nodes], parent[nodes]
+            total = n.sum(axis=2, keepdims=True)
+            P[nodes] = (n + alpha * P[par]) / (total + alpha)
+            R[nodes] = np.where(n > 0, S[nodes] / np.maximum(n, 1.0), R[par])
+        return P, R
+
+    def successors(self, outcomes: np.ndarray) -> np.ndarray:
+        """``(n_nodes_, A, len(outcomes))`` state after each action and outcome.
+
+        The successor of a node depends only on its newest ``max_depth - 1`` tokens, so it is
+        computed once per node of at most that depth, shortest first: the deepest node of
+        ``key + pair`` is that node if it exists, else the successor of ``key[1:]``.
+        """
+        outcomes = np.asarray(outcomes, dtype=np.int64)
+        A, K = int(self.n_actions), int(self.max_depth)
+        index, keys = self.index_, self.keys_
+        depth = self.depths()
+        short = np.flatnonzero(depth <= K - 1)
+        short = short[np.argsort(depth[short], kind="stable")]
+        table = np.zeros((self.n_nodes_, A, outcomes.size), dtype=np.int64)
+        tokens = [[self.token(a, y) for y in outcomes] for a in range(A)]
+        for i in short:
+            key = keys[i]
+            base = table[index[key[1:]]] if key else None
+            row = table[i]
+            for a in range(A):
+                for j, tok in enumerate(tokens[a]):
+                    c = index.get((*key, tok))
+                    row[a, j] = c if c is not None else (base[a, j] if base is not None else 0)
+        tail = np.fromiter(
+            (index[k[len(k) - (K - 1) :]] if K > 1 and k else 0 for k in keys),
+            dtype=np.int64,
+            count=self.n_nodes_,
+        )
+        return table[tail]
+
+
+@dataclass(frozen=True)
+class SuffixPlan:
+    """Finite-horizon action values on a :class:`SuffixModel`'s nodes.
+
+    Attributes
+    ----------
+    q : numpy.ndarray
+        ``(horizon + 1, n_nodes, A)``: ``q[h, node, a]`` with ``h`` steps left (``q[0] = 0``).
+    q_explore : numpy.ndarray
+        The same with the exploration bonus (equal to ``q`` without one).
+    horizon : int
+
+    """
+
+    q: np.ndarray
+    q_explore: np.ndarray
+    horizon: int
+
+    def values(self, nodes: np.ndarray, steps_taken: int, explore: bool = False) -> np.ndarray:
+        """``(len(nodes), A)`` action values after ``steps_taken`` steps of an episode."""
+        h = min(max(self.horizon - int(steps_taken), 0), self.horizon)
+        table = self.q_explore if explore else self.q
+        return table[h, np.asarray(nodes, dtype=np.int64)]
+
+
+def plan_values(
+    model: SuffixModel, horizon: int, gamma: float = 0.95, bonus: float = 0.0
+) -> SuffixPlan:
+    """Finite-horizon value iteration with expected backups on the model's nodes.
+
+    ``Q_h(c, a) = sum_y p(y | c, a) [r(c, a, y) + gamma [y not terminal] max_a' Q_{h-1}(c', a')]``
+    with ``c'`` the successor node. With ``bonus > 0`` a second table adds
+    ``bonus * r_scale / sqrt(N(c, a) + 1)`` to every backup (``r_scale``: the largest reward
+    magnitude seen, 1 before any), optimism that steers behaviour towards rarely tried
+    context-actions and fades as they are tried.
+
+    Parameters
+    ----------
+    model : SuffixModel
+        A fitted model.
+    horizon : int
+        Steps per episode.
+    gamma : float, default=0.95
+        Discount factor, in ``[0, 1]``.
+    bonus : float, default=0.0
+        Weight of the exploration bonus (non-negative).
+
+    Returns
+    -------
+    SuffixPlan
+
+    """
+    horizon = _positive_int(horizon, "horizon")
+    gamma = float(gamma)
+    if not 0.0 <= gamma <= 1.0:
+        raise ValueError(f"gamma must lie in [0, 1], got {gamma}")
+    bonus = float(bonus)
+    if not np.isfinite(bonus) or bonus < 0:
+        raise ValueError(f"bonus must be a non-negative number, got {bonus}")
+    P, R = model.predictions()
+    N = model.counts_
+    n_obs = int(model.n_observations)
+    seen = np.flatnonzero(N[0].sum(axis=0) > 0)  # outcomes never seen anywhere cannot occur
+    n_nodes, A = N.shape[0], N.shape[1]
+    q = np.zeros((horizon + 1, n_nodes, A))
+    if seen.size == 0:
+        return SuffixPlan(q, q.copy(), horizon)
+    succ = model.successors(seen)
+    P = P[:, :, seen]
+    P = P / P.sum(axis=2, keepdims=True)
+    R = R[:, :, seen]
+    go_on = gamma * (seen < n_obs)  # a terminal outcome ends the episode
+    scale = float(np.abs(model.reward_sums_ / np.maximum(N, 1.0)).max()) or 1.0
+    extra = bonus * scale / np.sqrt(N.sum(axis=2) + 1.0) if bonus > 0 else None
+    q_explore = np.zeros_like(q) if extra is not None else q
+    v = np.zeros(n_nodes)
+    v_explore = np.zeros(n_nodes)
+    for h in range(1, horizon + 1):
+        q[h] = np.einsum("nay,nay->na", P, R + go_on * v[succ])
+        v = q[h].max(axis=1)
+        if extra is not None:
+            q_explore[h] = np.einsum("nay,nay->na", P, R + go_on * v_explore[succ]) + extra
+            v_explore = q_explore[h].max(axis=1)
+    return SuffixPlan(q, q_explore, horizon)
+
+
+class SuffixStates:
+    """Contexts of ``n`` lockstep episodes, and their action values under a plan.
+
+    Implements the episode-state protocol of :func:`gdpsr_agent.loop.run_episodes`.
+
+    Parameters
+    ----------
+    model : SuffixModel
+    plan : SuffixPlan or None
+        None: every value is zero (uniform behaviour under the policies' tie-breaking).
+    explore : bool, default=False
+        Use the plan's optimistic values.
+    sticky : bool, default=False
+        Break exact ties towards the episode's previous action: where the plan knows nothing
+        (before any reward, or far from it) behaviour becomes a persistent random walk, which
+        travels much farther in a step budget than a uniform one.
+
+    """
+
+    def __init__(
+        self,
+        model: SuffixModel,
+        plan: SuffixPlan | None,
+        explore: bool = False,
+        sticky: bool = False,
+    ):
+        self.model = model
+        self.plan = plan
+        self.explore = explore
+        self.sticky = sticky
+        self.contexts: list[tuple] = []
+        self.previous = np.zeros(0, dtype=np.int64)
+
+    def start(self, n: int) -> None:
+        """Every episode starts at the start token."""
+        self.contexts = [(START,)] * int(n)
+        self.previous = np.full(int(n), -1, dtype=np.int64)
+
+    def q_values(self, idx: np.ndarray, steps_taken: int) -> np.ndarray:
+        """The plan's values at the episodes' nodes (zeros without a plan)."""
+        if self.plan is None:
+            q = np.zeros((len(idx), int(self.model.n_actions)))
+        else:
+            nodes = np.fromiter(
+                (self.model.node(self.contexts[i]) for i in idx), dtype=np.int64, count=len(idx)
+            )
+            q = self.plan.values(nodes, steps_taken, self.explore)
+        if self.sticky:
+            prev = self.previous[idx]
+            rows = np.flatnonzero(prev >= 0)
+            top = q.max(axis=1)
+            tied = q[rows, prev[rows]] == top[rows]
+            # the smallest step above the maximum: it only decides between exact ties
+            q[rows[tied], prev[rows[tied]]] = np.nextafter(top[rows[tied]], np.inf)
+        return q
+
+    def advance(self, idx, steps_taken, actions, observations, terminal) -> None:
+        """Push each episode's newest action-outcome pair."""
+        t = int(steps_taken) - 1
+        self.previous[idx] = actions[idx, t]
+        for i in idx:
+            y = self.model.outcome(observations[i, t], bool(terminal[i]))
+            self.contexts[i] = self.model.push(self.contexts[i], actions[i, t], y)

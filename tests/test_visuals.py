@@ -275,6 +275,22 @@ def test_agent_publishes_episode_markers_and_records_the_visuals(nodes, ros_cont
         # may come before the agent's pose subscription is matched)
         steps = sum(len(t.actions) for t in contents.trajectories)
         assert contents.n_messages["/env/pose"] >= steps - 11
+        # Every topic is recorded with the QoS its publisher offers (rosbag2 version 9 form),
+        # so a replay keeps the latched ones transient local, and with its RIHS01 hash.
+        import yaml
+
+        meta = yaml.safe_load((tmp_path / "run" / "bag" / "metadata.yaml").read_text())
+        recorded = {
+            t["topic_metadata"]["name"]: t["topic_metadata"]
+            for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]
+        }
+        latched = {"/env/map", "/env/markers", "/learning_status", "/env/status"}
+        for topic, tm in recorded.items():
+            (profile,) = tm["offered_qos_profiles"]
+            assert profile["reliability"] == "reliable", topic
+            want = "transient_local" if topic in latched else "volatile"
+            assert profile["durability"] == want, topic
+            assert tm["type_description_hash"].startswith("RIHS01_"), topic
         # ... and scripts/watch replays the agent's own bag
         import subprocess
         import sys

@@ -11,26 +11,30 @@ import os
 import tempfile
 import threading
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import yaml
 
 from gdpsr_agent.recording import (
-    _STEP_QOS_YAML,
     ACTION_TOPIC,
     ACTION_TYPE,
     FORMAT,
     OBSERVATION_TOPIC,
     OBSERVATION_TYPE,
     ROSBAG2_VERSION,
+    STEP_QOS,
     VERSION,
     BagError,
+    QosDict,
     _read_records,
     _Record,
     _trajectories_from,
+    dump_qos_profiles,
     message_definition,
+    parse_qos_profiles,
+    type_hash,
 )
 from gdpsr_agent.trajectory import Trajectory
 
@@ -130,6 +134,13 @@ def _atomic_write_text(path: Path, text: str, fsync: bool = True) -> None:
         raise
 
 
+class _MetadataDumper(getattr(yaml, "CSafeDumper", yaml.SafeDumper)):  # type: ignore[misc]
+    """Safe YAML without anchors: topics sharing a QoS profile each get it written out."""
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
+
+
 # --------------------------------------------------------------------------------- writing
 def _stamp(t_ns: int) -> dict[str, int]:
     return {"sec": int(t_ns // 1_000_000_000), "nanosec": int(t_ns % 1_000_000_000)}
@@ -178,6 +189,13 @@ class BagWriter:
         Keys already in the bag keep their first value unless given again.
     action_topic, observation_topic : str
         Recorded topic names (fully qualified, as rosbag2 names them).
+    qos : mapping, optional
+        The QoS profiles offered on each topic this writer may record (full name -> list of
+        :func:`~gdpsr_agent.recording.qos_profile` dicts), written to ``metadata.yaml`` and
+        the MCAP channels as rosbag2 writes them (so ``ros2 bag play`` replays latched topics
+        transient local). The action and observation topics default to
+        :data:`~gdpsr_agent.recording.STEP_QOS`; a topic in neither keeps what the bag
+        already records for it, else none (``[]``).
     fsync : bool
         fsync the file after every trajectory (in a background thread) and ``metadata.yaml``
         whenever it is rewritten (power-loss safety too).
@@ -199,6 +217,7 @@ class BagWriter:
         action_topic: str = ACTION_TOPIC,
         observation_topic: str = OBSERVATION_TOPIC,
         fsync: bool = True,
+        qos: Mapping[str, Sequence[QosDict]] | None = None,
     ) -> None:
         from mcap.writer import CompressionType
         from mcap.writer import Writer as McapWriter
@@ -208,7 +227,11 @@ class BagWriter:
         self.observation_topic = observation_topic
         self.fsync = bool(fsync)
         self.repaired: list[str] = []
-        self._topics: dict[str, tuple[str, int, str]] = {}  # topic -> (type, channel, qos)
+        self._topics: dict[str, tuple[str, int]] = {}  # topic -> (type, channel), this file
+        self._qos_given = {action_topic: [STEP_QOS], observation_topic: [STEP_QOS]}
+        for topic, profiles in (qos or {}).items():
+            self._qos_given[topic] = parse_qos_profiles(list(profiles))  # checks them
+        self._offered: dict[str, list[QosDict]] = {}  # topic -> offered QoS, whole bag
         self._schemas: dict[str, tuple[int, Any]] = {}  # type -> (schema id, encoder)
         self._counts: dict[str, int] = {}  # messages per topic, whole bag
         self._types: dict[str, str] = {}  # topic -> type, whole bag
@@ -239,8 +262,8 @@ class BagWriter:
         self._files.append(name)
         self._file_counts.append({"path": name, "message_count": 0, "t_min": 2**63 - 1,
                                   "t_max": 0})  # fmt: skip
-        self.register(action_topic, ACTION_TYPE, qos=_STEP_QOS_YAML)
-        self.register(observation_topic, OBSERVATION_TYPE, qos=_STEP_QOS_YAML)
+        self.register(action_topic, ACTION_TYPE)
+        self.register(observation_topic, OBSERVATION_TYPE)
         self._metadata_time = -float("inf")
         self._commit(metadata=True)  # the new file is in metadata.yaml before any message
 
@@ -254,6 +277,14 @@ class BagWriter:
                 f"{self.path}: {len(trajectories)} trajectories readable, "
                 f"{meta['n_trajectories']} were committed; refusing it"
             )
+        # Checked before any repair, so a refused bag is left untouched.
+        for entry in meta["info"].get("topics_with_message_count") or []:
+            try:  # the string form of metadata version <= 8 (older gdpsr bags) reads too
+                tm = entry["topic_metadata"]
+                offered = parse_qos_profiles(tm.get("offered_qos_profiles"))
+                self._offered[str(tm["name"])] = offered
+            except (KeyError, TypeError) as exc:
+                raise BagError(f"{self.path}: unreadable topic in metadata.yaml: {exc}") from exc
         for name, recs, done in zip(meta["files"], per_file, finished, strict=True):
             if not done:
                 self._rewrite_complete(self.path / name, recs)
@@ -307,12 +338,18 @@ class BagWriter:
 
     # ---- writing -------------------------------------------------------------------------
     def register(
-        self, topic: str, msg_type: str, schema_text: str | None = None, qos: str = ""
+        self,
+        topic: str,
+        msg_type: str,
+        schema_text: str | None = None,
+        qos: Sequence[QosDict] | None = None,
     ) -> None:
         """Declare ``topic`` with messages of ``msg_type`` (``pkg/msg/Name``).
 
         ``schema_text`` (``ros2msg`` with dependencies) defaults to the one built from the
-        installed ``.msg`` files. Registering a topic again with the same type does nothing.
+        installed ``.msg`` files; ``qos`` (the offered profiles) to the writer's ``qos`` for the
+        topic, else what the bag records for it. Registering a topic again with the same type
+        does nothing.
         """
         from mcap_ros2._dynamic import serialize_dynamic
 
@@ -327,11 +364,20 @@ class BagWriter:
             if msg_type not in encoders:
                 raise ValueError(f"cannot build an encoder for {msg_type}")
             self._schemas[msg_type] = (schema_id, encoders[msg_type])
-        metadata = {"offered_qos_profiles": qos} if qos else {}
+        if qos is not None:
+            self._offered[topic] = parse_qos_profiles(list(qos))
+        elif topic in self._qos_given:
+            self._offered[topic] = self._qos_given[topic]
+        offered = self._offered.setdefault(topic, [])
+        # What rosbag2's MCAP storage puts in a channel: the profiles as YAML text, the hash.
+        metadata = {
+            "offered_qos_profiles": dump_qos_profiles(offered),
+            "topic_type_hash": type_hash(msg_type),
+        }
         channel = self._mcap.register_channel(
             topic, "cdr", self._schemas[msg_type][0], metadata=metadata
         )
-        self._topics[topic] = (msg_type, channel, qos)
+        self._topics[topic] = (msg_type, channel)
         self._types[topic] = msg_type
 
     def write(
@@ -350,7 +396,7 @@ class BagWriter:
         if self._closed:
             raise ValueError("the bag writer is closed")
         self.register(topic, msg_type)
-        _, channel, _ = self._topics[topic]
+        _, channel = self._topics[topic]
         data = msg if isinstance(msg, bytes) else self._schemas[msg_type][1](msg)
         t = time.time_ns() if time_ns is None else int(time_ns)
         self._mcap.add_message(channel, t, data, t, sequence)
@@ -404,11 +450,12 @@ class BagWriter:
         duration = max(0, self._t_max - self._t_min) if count else 0
         topics = []
         for topic in sorted(self._types):
-            qos = self._topics.get(topic, ("", 0, ""))[2]
+            # Version 9's form (rosbag2 yaml.hpp): a list of QoS mappings, not YAML text.
             topics.append({
                 "topic_metadata": {
                     "name": topic, "type": self._types[topic], "serialization_format": "cdr",
-                    "offered_qos_profiles": qos, "type_description_hash": "",
+                    "offered_qos_profiles": self._offered.get(topic, []),
+                    "type_description_hash": type_hash(self._types[topic]),
                 },
                 "message_count": self._counts.get(topic, 0),
             })  # fmt: skip
@@ -437,8 +484,7 @@ class BagWriter:
         }}  # fmt: skip
         # libyaml's emitter when PyYAML has it: the pure-Python one can cost more than the
         # steps of the trajectory whose metadata it rewrites.
-        dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
-        text = yaml.dump(doc, Dumper=dumper, sort_keys=False)
+        text = yaml.dump(doc, Dumper=_MetadataDumper, sort_keys=False)
         _atomic_write_text(self.path / "metadata.yaml", text, self.fsync)
         if self.fsync:
             _fsync_dir(self.path)

@@ -30,6 +30,7 @@ schemas are found the same way (``BagWriter.register(topic, "pkg/msg/Name")``).
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import re
@@ -50,9 +51,14 @@ __all__ = [
     "BagContents",
     "BagError",
     "BagMessage",
+    "STEP_QOS",
+    "dump_qos_profiles",
     "message_definition",
+    "parse_qos_profiles",
+    "qos_profile",
     "read_bag",
     "read_messages",
+    "type_hash",
     "typestore",
 ]
 
@@ -71,17 +77,122 @@ _PRIMITIVES = {
     "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
     "uint32", "int64", "uint64", "string", "wstring",
 }  # fmt: skip
-#: The QoS rosbag2 records for the step topics (reliable, volatile, keep last 100).
-_STEP_QOS_YAML = (
-    "- history: keep_last\n  depth: 100\n  reliability: reliable\n  durability: volatile\n"
-    "  deadline:\n    sec: 0\n    nsec: 0\n  lifespan:\n    sec: 0\n    nsec: 0\n"
-    "  liveliness: automatic\n  liveliness_lease_duration:\n    sec: 0\n    nsec: 0\n"
-    "  avoid_ros_namespace_conventions: false"
-)
+#: One offered QoS profile as rosbag2 writes it in metadata version 9 (and in the MCAP
+#: channel's ``offered_qos_profiles``): policy names in lower case, durations as sec/nsec.
+QosDict = dict[str, Any]
+_QOS_DURATIONS = ("deadline", "lifespan", "liveliness_lease_duration")
+#: Policy names by the integers of rmw's enums (rosbag2 metadata version <= 8 wrote those).
+_QOS_NAMES = {
+    "history": {0: "system_default", 1: "keep_last", 2: "keep_all", 3: "unknown"},
+    "reliability": {0: "system_default", 1: "reliable", 2: "best_effort", 3: "unknown",
+                    4: "best_available"},
+    "durability": {0: "system_default", 1: "transient_local", 2: "volatile", 3: "unknown",
+                   4: "best_available"},
+    "liveliness": {0: "system_default", 1: "automatic", 3: "manual_by_topic", 4: "unknown",
+                   5: "best_available"},
+}  # fmt: skip
 
 
 class BagError(ValueError):
     """A bag that cannot be used: missing, truncated, corrupted or not a gdpsr recording."""
+
+
+def qos_profile(
+    depth: int,
+    reliability: str = "reliable",
+    durability: str = "volatile",
+    history: str = "keep_last",
+    liveliness: str = "automatic",
+    avoid_ros_namespace_conventions: bool = False,
+) -> QosDict:
+    """Return one offered QoS profile in rosbag2's version-9 form (durations unspecified).
+
+    Policy names are rmw's, in lower case (``keep_last``, ``reliable``, ``transient_local``...).
+    The nodes build these from their ``rclpy`` profiles (:mod:`gdpsr_agent.ros.agent_node`).
+    """
+    for key, value in (("history", history), ("reliability", reliability),
+                       ("durability", durability), ("liveliness", liveliness)):  # fmt: skip
+        if value not in _QOS_NAMES[key].values():
+            raise ValueError(f"unknown QoS {key} {value!r}")
+    if isinstance(depth, bool) or not isinstance(depth, int) or depth < 0:
+        raise ValueError(f"QoS depth must be a non-negative integer, not {depth!r}")
+    zero = {"sec": 0, "nsec": 0}
+    return {
+        "history": history, "depth": depth, "reliability": reliability,
+        "durability": durability, "deadline": dict(zero), "lifespan": dict(zero),
+        "liveliness": liveliness, "liveliness_lease_duration": dict(zero),
+        "avoid_ros_namespace_conventions": bool(avoid_ros_namespace_conventions),
+    }  # fmt: skip
+
+
+#: What the env and agent offer on ``action``/``observation`` (``gdpsr_env.ros.interface``'s
+#: ``STEP_QOS``; a test keeps the two equal): reliable, volatile, keep last 100.
+STEP_QOS = qos_profile(100)
+
+
+def _qos_entry(item: Any) -> QosDict:
+    if not isinstance(item, dict):
+        raise BagError(f"an offered QoS profile is not a mapping: {item!r}")
+    out: QosDict = {}
+    try:
+        for key, names in _QOS_NAMES.items():
+            value = item.get(key, "system_default")
+            if isinstance(value, bool):
+                raise TypeError(f"{key}: {value!r}")
+            value = names[value] if isinstance(value, int) else str(value).lower()
+            if value not in names.values():
+                raise ValueError(f"unknown {key} {value!r}")
+            out[key] = value
+        depth = item.get("depth", 0)
+        if isinstance(depth, bool) or not isinstance(depth, int) or depth < 0:
+            raise ValueError(f"depth {depth!r}")
+        out["depth"] = depth
+        for key in _QOS_DURATIONS:
+            d = item.get(key) or {}
+            out[key] = {"sec": int(d.get("sec", 0)), "nsec": int(d.get("nsec", 0))}
+        out["avoid_ros_namespace_conventions"] = bool(
+            item.get("avoid_ros_namespace_conventions", False)
+        )
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise BagError(f"unreadable offered QoS profile {item!r}: {exc}") from exc
+    profile = qos_profile(
+        out["depth"], out["reliability"], out["durability"], out["history"], out["liveliness"],
+        out["avoid_ros_namespace_conventions"],
+    )  # fmt: skip
+    profile.update({key: out[key] for key in _QOS_DURATIONS})  # keeps the key order
+    return profile
+
+
+def parse_qos_profiles(value: Any) -> list[QosDict]:
+    """Read a topic's ``offered_qos_profiles`` in any rosbag2 form; return version-9 dicts.
+
+    Version 9 metadata holds a YAML list of mappings with policy names; versions up to 8 (and
+    every MCAP channel) hold that list as YAML text, older ones with rmw's enum integers.
+    An empty string or list (a topic nobody offered) gives ``[]``.
+
+    Raises
+    ------
+    BagError
+        Text that is not YAML, or profiles that are not QoS mappings.
+
+    """
+    if value is None or value == "":
+        return []
+    if isinstance(value, str):
+        try:
+            value = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise BagError(f"offered_qos_profiles is not YAML: {exc}") from exc
+        if value is None:
+            return []
+    if not isinstance(value, list):
+        raise BagError(f"offered_qos_profiles is not a list: {value!r}")
+    return [_qos_entry(item) for item in value]
+
+
+def dump_qos_profiles(profiles: Iterable[QosDict]) -> str:
+    """The YAML text of ``profiles`` that an MCAP channel's ``offered_qos_profiles`` holds."""
+    return yaml.safe_dump(list(profiles), default_flow_style=False, sort_keys=True).strip()
 
 
 # ---------------------------------------------------------------------- message definitions
@@ -153,6 +264,33 @@ def message_definition(msg_type: str) -> str:
         parts.append(f"{_SEPARATOR}\nMSG: {dep}\n{text}")
         stack.extend(reversed(_field_types(text, pkg)))
     return "\n".join([main, *parts])
+
+
+@functools.cache
+def type_hash(msg_type: str) -> str:
+    """Return the RIHS01 type hash of ``msg_type`` (``pkg/msg/Name``), as rosbag2 records it.
+
+    Read from the ``share/<pkg>/msg/<Name>.json`` type description that rosidl installs next to
+    the ``.msg`` file; computed by ``rosbags`` from the definition when no such file is found.
+    An empty string when neither knows the type (rosbag2 writes that too).
+    """
+    package, name = _split_type(msg_type)
+    full = f"{package}/msg/{name}"
+    for root in _msg_search_roots():
+        path = root / package / "msg" / f"{name}.json"
+        if not path.is_file():
+            continue
+        try:
+            doc = json.loads(path.read_text())
+            for entry in doc["type_hashes"]:
+                if entry["type_name"] == full and str(entry["hash_string"]).startswith("RIHS01_"):
+                    return str(entry["hash_string"])
+        except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError):
+            continue  # a damaged description: the next root, or rosbags, may know the type
+    try:
+        return str(typestore().hash_rihs01(full))
+    except Exception:  # noqa: BLE001 - a type rosbags cannot resolve simply has no hash
+        return ""
 
 
 # -------------------------------------------------------------------------------- metadata

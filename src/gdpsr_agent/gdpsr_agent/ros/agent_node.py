@@ -22,13 +22,15 @@ from pathlib import Path
 from typing import Any
 
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.qos import QoSProfile
 
 from gdpsr_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from gdpsr_agent.learner import GoalDirectedLearner
 from gdpsr_agent.params import learner_kwargs
 from gdpsr_agent.recorder import BagWriter, trajectory_messages
-from gdpsr_agent.recording import ACTION_TYPE, OBSERVATION_TYPE
+from gdpsr_agent.recording import ACTION_TYPE, OBSERVATION_TYPE, QosDict, qos_profile
 from gdpsr_agent.resume import merged, plan_resume
+from gdpsr_agent.ros import markers
 from gdpsr_agent.ros.episode_node import EpisodeNode
 from gdpsr_agent.ros.markers import EpisodeMarkers
 from gdpsr_agent.ros.snapshot import policy_to_snapshot
@@ -46,6 +48,43 @@ STATUS_MIN_INTERVAL = 0.5
 #: once when a training trajectory completes (the usual way a batch becomes due) and on close;
 #: the timeout catches the rest (a resumed run, a parameter change).
 LEARN_POLL_SECONDS = 0.02
+
+#: Every topic the agent's bag may carry, with the QoS its publisher offers (recorded as
+#: rosbag2 does, so a replay offers the same: latched topics stay transient local).
+RECORDED_QOS: dict[str, QoSProfile] = {
+    itf.ACTION_TOPIC: itf.STEP_QOS,
+    itf.OBSERVATION_TOPIC: itf.STEP_QOS,
+    itf.LEARNING_STATUS_TOPIC: itf.LATCHED_QOS,
+    itf.ENV_STATUS_TOPIC: itf.LATCHED_QOS,
+    **markers.RECORDED_QOS,
+}
+
+
+def bag_qos(profile: QoSProfile) -> QosDict:
+    """Return ``profile`` in the form a bag records an offered QoS (rosbag2 version 9)."""
+
+    def duration(d: Any) -> dict[str, int]:
+        ns = int(d.nanoseconds)
+        return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+    liveliness = profile.liveliness.name.lower()
+    out = qos_profile(
+        int(profile.depth),
+        profile.reliability.name.lower(),
+        profile.durability.name.lower(),
+        profile.history.name.lower(),
+        # The rmw's default liveliness is automatic, which is what the graph (and so a
+        # recording ros2 bag) reports for a publisher left at system_default.
+        "automatic" if liveliness == "system_default" else liveliness,
+        bool(profile.avoid_ros_namespace_conventions),
+    )
+    out.update(
+        deadline=duration(profile.deadline),
+        lifespan=duration(profile.lifespan),
+        liveliness_lease_duration=duration(profile.liveliness_lease_duration),
+    )
+    return out
+
 
 PARAMS = (
     ParamSpec(
@@ -331,6 +370,7 @@ class AgentNode(EpisodeNode):
             info,
             action_topic=self.resolve_topic_name(itf.ACTION_TOPIC),
             observation_topic=self.resolve_topic_name(itf.OBSERVATION_TOPIC),
+            qos={self.resolve_topic_name(t): [bag_qos(q)] for t, q in RECORDED_QOS.items()},
         )
         if self.recorder.repaired:
             self.get_logger().warning(

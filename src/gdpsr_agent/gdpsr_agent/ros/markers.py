@@ -67,6 +67,15 @@ MARKERS_QOS = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 
+#: The visual topics the agent's bag may carry (EpisodeMarkers.record), with the QoS their
+#: publishers offer: the env's map/markers/pose and this module's agent/markers.
+RECORDED_QOS = {
+    visuals.MAP_TOPIC: visuals.VISUAL_LATCHED_QOS,
+    visuals.MARKERS_TOPIC: visuals.VISUAL_LATCHED_QOS,
+    visuals.POSE_TOPIC: visuals.POSE_QOS,
+    MARKERS_TOPIC: MARKERS_QOS,
+}
+
 
 def probability_color(p: float | None) -> ColorRGBA:
     """Red (0) -> yellow (0.5) -> green (1); grey for ``None``."""

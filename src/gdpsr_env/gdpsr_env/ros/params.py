@@ -1,12 +1,24 @@
-"""Declaring and validating node parameters from one table (name, default, description, check)."""
+"""Declaring and validating node parameters from one table (name, default, description, check).
+
+A numeric limit is written once, as :func:`in_range`: the same object is the check run on every
+start-up and run-time value and the source of the descriptor's ``integer_range`` /
+``floating_point_range`` (what ``ros2 param describe`` and rqt_reconfigure show).
+"""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -26,14 +38,63 @@ class ParamSpec:
     read_only: bool = False
 
 
-def in_range(lo: float, hi: float, *, lo_open: bool = False) -> Callable[[Any], str | None]:
+@dataclass(frozen=True)
+class Range:
+    """A check that a number lies in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``).
+
+    Called with a value it returns ``None`` or the reason the value is refused, as every check
+    does; :meth:`descriptor_fields` gives the same limits as a descriptor's range.
+    """
+
+    lo: float
+    hi: float
+    lo_open: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.lo <= self.hi:
+            raise ValueError(f"empty range [{self.lo}, {self.hi}]")
+
+    @property
+    def text(self) -> str:
+        """The interval, as the refusals and the descriptor's constraints write it."""
+        return f"{'(' if self.lo_open else '['}{self.lo}, {self.hi}]"
+
+    def __call__(self, value: Any) -> str | None:
+        """Return ``None`` if ``value`` lies in the range, else the reason it is refused."""
+        ok = (self.lo < value if self.lo_open else self.lo <= value) and value <= self.hi
+        return None if ok else f"must be in {self.text}, got {value}"
+
+    def descriptor_fields(self, default: Any) -> dict[str, Any]:
+        """The ``ParameterDescriptor`` fields for a parameter of ``default``'s type.
+
+        ROS ranges are closed: an integer parameter's open lower limit becomes the next
+        integer; a float's stays (the check still refuses the limit itself, and
+        ``additional_constraints`` says the interval is open there).
+        """
+        if isinstance(default, bool):
+            raise TypeError("a range on a bool parameter")
+        if isinstance(default, int):
+            lo = math.floor(self.lo) + 1 if self.lo_open else math.ceil(self.lo)
+            rng = IntegerRange(from_value=int(lo), to_value=int(math.floor(self.hi)), step=1)
+            return {"integer_range": [rng], "additional_constraints": f"integer in {self.text}"}
+        if isinstance(default, float):
+            # step 0: any value in the interval (no increments).
+            rng = FloatingPointRange(from_value=float(self.lo), to_value=float(self.hi), step=0.0)
+            return {"floating_point_range": [rng], "additional_constraints": f"in {self.text}"}
+        raise TypeError(f"a range on a {type(default).__name__} parameter")
+
+
+def in_range(lo: float, hi: float, *, lo_open: bool = False) -> Range:
     """Return a check that a number lies in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``)."""
+    return Range(lo, hi, lo_open)
 
-    def check(value: Any) -> str | None:
-        ok = (lo < value if lo_open else lo <= value) and value <= hi
-        return None if ok else f"must be in {'(' if lo_open else '['}{lo}, {hi}], got {value}"
 
-    return check
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """The descriptor ``spec`` is declared with: description, read-only flag, range if any."""
+    fields: dict[str, Any] = {"description": spec.description, "read_only": spec.read_only}
+    if isinstance(spec.check, Range):
+        fields |= spec.check.descriptor_fields(spec.default)
+    return ParameterDescriptor(**fields)
 
 
 def one_of(choices: Sequence[str]) -> Callable[[Any], str | None]:
@@ -60,8 +121,10 @@ def declare_validated(
     by_name = {s.name: s for s in specs}
     values: dict[str, Any] = {}
     for spec in specs:
-        descriptor = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
-        value = node.declare_parameter(spec.name, spec.default, descriptor).value
+        try:
+            value = node.declare_parameter(spec.name, spec.default, descriptor(spec)).value
+        except InvalidParameterValueException as exc:  # rclpy applied the descriptor's range
+            raise ValueError(f"parameter {spec.name}: {exc}") from exc
         reason = spec.check(value) if spec.check else None
         if reason:
             raise ValueError(f"parameter {spec.name}: {reason}")

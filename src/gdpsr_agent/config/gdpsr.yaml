@@ -4,7 +4,8 @@
 # validated by its node; see `scripts/run <pkg> <node> --ros-args -p name:=value`.
 /**/gdpsr_env:
   ros__parameters:
-    world: gw25          # builtin (gw25, gw47, tiger) or a .map / .pomdp path
+    # world (gw25): builtin (gw25, gw47, tiger) or a .map / .pomdp path; left to the
+    # launch file's world argument (a world set here wins over that argument).
     max_steps: 11        # step limit of an episode
     success_prob: 0.8    # gridworld move success probability
     goal: [-1, -1]       # [row, col]; [-1, -1] = the map's G

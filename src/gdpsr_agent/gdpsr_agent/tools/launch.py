@@ -1,21 +1,29 @@
 """Robot-style launch of the gdpsr nodes without ros2launch: start, watch, stop, by PID.
 
-Each node is started the way ``ros2 run`` would (through ``scripts/run``) with the same params
-YAML (one section per node name) and an optional namespace, writes its own log file, and is
-stopped with SIGINT (then SIGKILL after a grace period). If a node dies on its own, the launcher
-says which, with its exit code and the tail of its log, and stops the others. A script that
-starts nodes and is sent SIGTERM stops them as on Ctrl-C (its ``finally: stop_all()`` runs).
+The nodes, their names, namespaces and parameters are those of the ROS 2 launch file
+``share/gdpsr_agent/launch/gdpsr.launch.xml`` (the one ``ros2 launch gdpsr_agent
+gdpsr.launch.xml`` runs under a full install), read here with the standard library: its
+``<arg>`` defaults, ``NAME:=VALUE`` overrides, ``$(var ...)``/``$(find-pkg-share ...)``
+substitutions and ``if``/``unless`` conditions. Each node is started the way ``ros2 run`` would
+(through ``scripts/run``) with the launch file's remappings and parameters, writes its own log
+file, and is stopped with SIGINT (then SIGKILL after a grace period). If a node dies on its own,
+the launcher says which, with its exit code and the tail of its log, and stops the others. A
+script that starts nodes and is sent SIGTERM stops them as on Ctrl-C (its ``finally:
+stop_all()`` runs).
 """
 
 from __future__ import annotations
 
 import os
+import re
+import shlex
 import signal
 import subprocess
 import sys
 import threading
 import time
-from collections.abc import Sequence
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,21 +43,167 @@ def _repo_root() -> Path:
 ROOT = _repo_root()
 RUN = ROOT / "scripts" / "run"
 
-#: (package, executable, node name) of every node the launcher knows.
-NODES = {
-    "env": ("gdpsr_env", "env_node", "gdpsr_env"),
-    "agent": ("gdpsr_agent", "agent_node", "gdpsr_agent"),
-    "runner": ("gdpsr_agent", "policy_runner", "gdpsr_policy_runner"),
-}
+LAUNCH_FILE = "gdpsr.launch.xml"
+
+
+class LaunchFileError(ValueError):
+    """A launch file this reader cannot follow: bad XML, an unknown tag or substitution."""
+
+
+def package_share(package: str) -> Path:
+    """``share/<package>`` of the first prefix of ``AMENT_PREFIX_PATH`` that has it.
+
+    As ``$(find-pkg-share)`` finds it: through the ament index; the source tree when the
+    package is not installed.
+    """
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(":"):
+        index = Path(prefix) / "share" / "ament_index" / "resource_index" / "packages" / package
+        if prefix and index.is_file():
+            return Path(prefix) / "share" / package
+    source = ROOT / "src" / package
+    if source.is_dir():
+        return source
+    raise LaunchFileError(f"package {package!r} not found (is the workspace sourced?)")
+
+
+def launch_file() -> Path:
+    """The installed ``share/gdpsr_agent/launch/gdpsr.launch.xml`` (else the source tree's)."""
+    path = package_share("gdpsr_agent") / "launch" / LAUNCH_FILE
+    return path if path.is_file() else ROOT / "src" / "gdpsr_agent" / "launch" / LAUNCH_FILE
 
 
 def default_params() -> Path:
     """The installed defaults, ``share/gdpsr_agent/config/gdpsr.yaml``."""
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(":"):
-        path = Path(prefix) / "share" / "gdpsr_agent" / "config" / "gdpsr.yaml"
-        if path.is_file():
-            return path
-    return ROOT / "src" / "gdpsr_agent" / "config" / "gdpsr.yaml"
+    path = package_share("gdpsr_agent") / "config" / "gdpsr.yaml"
+    return path if path.is_file() else ROOT / "src" / "gdpsr_agent" / "config" / "gdpsr.yaml"
+
+
+@dataclass(frozen=True)
+class LaunchNode:
+    """One ``<node>`` of the launch file, its substitutions done.
+
+    ``params`` are in the file's order (later ones win): ``("from", path)`` for a params file,
+    ``(name, value)`` for one parameter.
+    """
+
+    package: str
+    executable: str
+    name: str
+    namespace: str
+    params: tuple[tuple[str, str], ...]
+    enabled: bool
+
+    @property
+    def key(self) -> str:
+        """Short name of the node in logs and :meth:`Launch.start`: ``env``, ``agent``..."""
+        return self.name.removeprefix("gdpsr_").removeprefix("policy_")
+
+    def ros_args(self) -> list[str]:
+        """The ``--ros-args`` that launch_ros gives the node: name, namespace, parameters."""
+        args = ["--ros-args", "-r", f"__node:={self.name}"]
+        if self.namespace:
+            args += ["-r", f"__ns:={self.namespace}"]
+        for name, value in self.params:
+            args += ["--params-file", value] if name == "from" else ["-p", f"{name}:={value}"]
+        return args
+
+
+_SUBSTITUTION = re.compile(r"\$\(([a-z-]+)\s+([^()\s]+)\)")
+_TRUE, _FALSE = {"true", "1"}, {"false", "0"}
+
+
+def _substitute(text: str, args: Mapping[str, str]) -> str:
+    def one(m: re.Match[str]) -> str:
+        kind, value = m.group(1), m.group(2)
+        if kind == "var":
+            if value not in args:
+                raise LaunchFileError(f"$(var {value}): no such launch argument")
+            return args[value]
+        if kind == "find-pkg-share":
+            return str(package_share(value))
+        raise LaunchFileError(f"unsupported substitution $({kind} ...)")
+
+    out = _SUBSTITUTION.sub(one, text)
+    if "$(" in out:
+        raise LaunchFileError(f"unsupported substitution in {text!r}")
+    return out
+
+
+def _condition(element: ET.Element, args: Mapping[str, str]) -> bool:
+    enabled = True
+    for attr, want in (("if", True), ("unless", False)):
+        raw = element.get(attr)
+        if raw is None:
+            continue
+        value = _substitute(raw, args).strip().lower()
+        if value not in _TRUE | _FALSE:
+            raise LaunchFileError(f"{attr}={raw!r} is {value!r}, not true/false")
+        enabled = enabled and ((value in _TRUE) == want)
+    return enabled
+
+
+def read_launch(
+    path: Path | None = None, overrides: Mapping[str, str] | None = None
+) -> tuple[dict[str, str], list[LaunchNode]]:
+    """Read a launch XML file; return its arguments' values and its nodes.
+
+    ``overrides`` are ``NAME:=VALUE`` launch arguments; an unknown one, an argument without a
+    default and not given, or anything else outside the ``<launch>``/``<arg>``/``<node>``/
+    ``<param>`` subset this reader follows raise :class:`LaunchFileError`.
+    """
+    path = path or launch_file()
+    try:
+        root = ET.parse(path).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise LaunchFileError(f"{path}: {exc}") from exc
+    if root.tag != "launch":
+        raise LaunchFileError(f"{path}: the root element is <{root.tag}>, not <launch>")
+    given = dict(overrides or {})
+    args: dict[str, str] = {}
+    nodes: list[LaunchNode] = []
+    for element in root:
+        if element.tag == "arg":
+            name = element.get("name")
+            if not name:
+                raise LaunchFileError(f"{path}: an <arg> without a name")
+            if name in given:
+                args[name] = given.pop(name)
+            elif element.get("default") is not None:
+                args[name] = _substitute(element.get("default", ""), args)
+            else:
+                raise LaunchFileError(f"launch argument {name!r} is required: {name}:=VALUE")
+        elif element.tag == "node":
+            params = []
+            for child in element:
+                if child.tag != "param":
+                    raise LaunchFileError(f"{path}: <{child.tag}> in a <node> is not supported")
+                if child.get("from") is not None:
+                    params.append(("from", _substitute(child.get("from", ""), args)))
+                else:
+                    name, value = child.get("name"), child.get("value")
+                    if not name or value is None:
+                        raise LaunchFileError(f"{path}: a <param> needs from= or name= value=")
+                    params.append((name, _substitute(value, args)))
+            try:
+                nodes.append(
+                    LaunchNode(
+                        package=_substitute(element.attrib["pkg"], args),
+                        executable=_substitute(element.attrib["exec"], args),
+                        name=_substitute(element.attrib["name"], args),
+                        namespace=_substitute(element.get("namespace", ""), args),
+                        params=tuple(params),
+                        enabled=_condition(element, args),
+                    )
+                )
+            except KeyError as exc:
+                raise LaunchFileError(f"{path}: a <node> without {exc.args[0]}=") from exc
+        else:
+            raise LaunchFileError(f"{path}: <{element.tag}> is not supported by scripts/launch")
+    if given:
+        raise LaunchFileError(
+            f"unknown launch argument(s) {sorted(given)}; {path.name} declares {sorted(args)}"
+        )
+    return args, nodes
 
 
 def log_tail(path: Path, lines: int = 20) -> str:
@@ -81,23 +235,47 @@ def interrupt_on_sigterm() -> None:
 
 @dataclass
 class Launch:
-    """A set of node processes started together and stopped together."""
+    """A set of node processes started together and stopped together.
+
+    The nodes are the launch file's (:func:`read_launch`), with ``params`` as its
+    ``params_file``, ``namespace`` as its ``namespace`` and ``arguments`` for the rest of its
+    launch arguments.
+    """
 
     log_dir: Path
     params: Path | None = None
     namespace: str = ""
+    arguments: Mapping[str, str] = field(default_factory=dict)
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     logs: dict[str, Path] = field(default_factory=dict)
+    started: dict[str, LaunchNode] = field(default_factory=dict)
+
+    def nodes(self) -> list[LaunchNode]:
+        """The launch file's nodes (those its conditions leave out included), in its order."""
+        overrides = dict(self.arguments)
+        if self.params is not None:
+            overrides["params_file"] = str(self.params)
+        if self.namespace:
+            overrides["namespace"] = self.namespace
+        return read_launch(None, overrides)[1]
+
+    def node(self, key: str) -> LaunchNode:
+        """The launch file's node of short name ``key`` (``env``, ``agent``, ``runner``)."""
+        found = {n.key: n for n in self.nodes()}
+        if key not in found:
+            raise KeyError(f"no node {key!r} in {launch_file()} (it has {sorted(found)})")
+        return found[key]
 
     def start(self, key: str, extra: Sequence[str] = ()) -> subprocess.Popen:
-        """Start node ``key`` (see :data:`NODES`) with ``extra`` ROS arguments."""
-        package, executable, _name = NODES[key]
+        """Start node ``key`` of the launch file with ``extra`` ROS arguments.
+
+        A node is started when asked for, whatever the launch file's condition on it.
+        """
+        node = self.node(key)
+        package, executable = node.package, node.executable
         interrupt_on_sigterm()
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        ros_args = ["--ros-args", "--params-file", str(self.params or default_params())]
-        if self.namespace:
-            ros_args += ["-r", f"__ns:={self.namespace}"]
-        ros_args += list(extra)
+        ros_args = node.ros_args() + list(extra)
         log = self.log_dir / f"{key}.log"
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -109,7 +287,7 @@ class Launch:
                 env=env,
                 cwd=ROOT,
             )
-        self.procs[key], self.logs[key] = proc, log
+        self.procs[key], self.logs[key], self.started[key] = proc, log, node
         return proc
 
     def dead(self) -> list[tuple[str, int]]:
@@ -120,7 +298,7 @@ class Launch:
         """A message saying which node died, how, and what it last logged."""
         how = f"signal {-code}" if code < 0 else f"exit code {code}"
         return (
-            f"node '{key}' ({NODES[key][1]}) stopped with {how}; last lines of "
+            f"node '{key}' ({self.started[key].executable}) stopped with {how}; last lines of "
             f"{self.logs[key]}:\n{log_tail(self.logs[key])}"
         )
 
@@ -143,22 +321,38 @@ class Launch:
         return {key: self.stop(key, grace) for key in reversed(list(self.procs))}
 
 
+def _launch_argument(text: str) -> tuple[str, str]:
+    name, sep, value = text.partition(":=")
+    if not sep or not name:
+        raise ValueError(f"not a launch argument NAME:=VALUE: {text!r}")
+    return name, value
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line of ``scripts/launch``."""
     import argparse
 
     parser = argparse.ArgumentParser(
         prog="scripts/launch",
-        description="Start the gdpsr env and agent nodes (and optionally the policy runner), "
-        "each with one log file; Ctrl-C or SIGTERM stops them all.",
+        description="Start the nodes of share/gdpsr_agent/launch/gdpsr.launch.xml (env and "
+        "agent; the policy runner with runner:=true), each with one log file; Ctrl-C or "
+        "SIGTERM stops them all. Launch arguments as with ros2 launch: namespace, "
+        "params_file, use_sim_time, runner, world.",
+    )
+    parser.add_argument(
+        "arguments",
+        nargs="*",
+        metavar="NAME:=VALUE",
+        help="launch arguments, e.g. world:=gw47 use_sim_time:=true runner:=true",
     )
     parser.add_argument(
         "--params",
         type=Path,
-        help="params YAML (default: the installed share/gdpsr_agent/config/gdpsr.yaml)",
+        help="params YAML (params_file:=; default: the installed "
+        "share/gdpsr_agent/config/gdpsr.yaml)",
     )
-    parser.add_argument("--namespace", default="", help="namespace of every node, e.g. /robot1")
-    parser.add_argument("--runner", action="store_true", help="also start the policy runner")
+    parser.add_argument("--namespace", default="", help="namespace:= of every node, e.g. /robot1")
+    parser.add_argument("--runner", action="store_true", help="runner:=true")
     parser.add_argument(
         "--no-env",
         action="store_true",
@@ -170,12 +364,36 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=None,
         help="folder of the log files (default runs/launch-<time>)",
     )
+    parser.add_argument(
+        "--print",
+        action="store_true",
+        dest="dry_run",
+        help="print the command line of every node it would start, and exit",
+    )
     args = parser.parse_args(argv)
-    if args.params is not None and not args.params.is_file():
-        parser.error(f"params file not found: {args.params}")
+    try:
+        arguments = dict(_launch_argument(a) for a in args.arguments)
+    except ValueError as exc:
+        parser.error(str(exc))
+    if args.runner:
+        arguments["runner"] = "true"
+    params = args.params
+    if params is None and "params_file" in arguments:
+        params = Path(arguments.pop("params_file"))
+    if params is not None and not params.is_file():
+        parser.error(f"params file not found: {params}")
     log_dir = args.log_dir or ROOT / "runs" / time.strftime("launch-%Y%m%d-%H%M%S")
-    launch = Launch(log_dir, args.params, args.namespace)
-    keys = ([] if args.no_env else ["env"]) + ["agent"] + (["runner"] if args.runner else [])
+    launch = Launch(log_dir, params, args.namespace, arguments)
+    try:
+        planned = [n for n in launch.nodes() if n.enabled]
+    except LaunchFileError as exc:
+        parser.error(str(exc))
+    if args.no_env:
+        planned = [n for n in planned if n.key != "env"]
+    if args.dry_run:
+        for n in planned:
+            print(shlex.join([str(RUN), n.package, n.executable, *n.ros_args()]), flush=True)
+        return 0
 
     stopping = False
 
@@ -185,10 +403,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    for key in keys:
-        proc = launch.start(key)
+    for n in planned:
+        proc = launch.start(n.key)
         print(
-            f"[launch] started {key} ({NODES[key][1]}) pid {proc.pid}, log {launch.logs[key]}",
+            f"[launch] started {n.key} ({n.executable}) pid {proc.pid}, log {launch.logs[n.key]}",
             flush=True,
         )
     code = 0

@@ -1,0 +1,42 @@
+<?xml version="1.0"?>
+<!--
+  The gdpsr nodes: env + agent (+ the greedy policy runner with runner:=true).
+
+    ros2 launch gdpsr_agent gdpsr.launch.xml [world:=gw47] [namespace:=/robot1] [runner:=true]
+    scripts/launch [world:=gw47] ...      (this same file, without ros2launch)
+
+  Every node reads params_file (one section per node name, "/**/" matching any namespace).
+  world is set before the file, so a params file that names a world keeps it (a run's
+  params file fixes its world); the installed default file names none. use_sim_time is set
+  after it, on every node.
+-->
+<launch>
+  <arg name="namespace" default="" description="Namespace of every node, e.g. /robot1."/>
+  <arg name="params_file" default="$(find-pkg-share gdpsr_agent)/config/gdpsr.yaml"
+       description="Params YAML of the nodes (default: the installed defaults)."/>
+  <arg name="use_sim_time" default="false"
+       description="Use /clock time (true) or the system clock (false) in every node."/>
+  <arg name="runner" default="false"
+       description="Also start the greedy policy runner (true/false)."/>
+  <arg name="world" default="gw25"
+       description="The env's world: gw25, gw47, psrtoolbox52, tiger, or a map / .pomdp path."/>
+
+  <node pkg="gdpsr_env" exec="env_node" name="gdpsr_env" namespace="$(var namespace)"
+        output="screen">
+    <param name="world" value="$(var world)"/>
+    <param from="$(var params_file)"/>
+    <param name="use_sim_time" value="$(var use_sim_time)"/>
+  </node>
+
+  <node pkg="gdpsr_agent" exec="agent_node" name="gdpsr_agent" namespace="$(var namespace)"
+        output="screen">
+    <param from="$(var params_file)"/>
+    <param name="use_sim_time" value="$(var use_sim_time)"/>
+  </node>
+
+  <node pkg="gdpsr_agent" exec="policy_runner" name="gdpsr_policy_runner"
+        namespace="$(var namespace)" output="screen" if="$(var runner)">
+    <param from="$(var params_file)"/>
+    <param name="use_sim_time" value="$(var use_sim_time)"/>
+  </node>
+</launch>

@@ -36,6 +36,7 @@ from gdpsr_agent.ros.markers import EpisodeMarkers
 from gdpsr_agent.ros.snapshot import policy_to_snapshot
 from gdpsr_agent.session import AgentSession, InstalledPolicy, Observed
 from gdpsr_agent.tpsr import SVD_UPDATES
+from gdpsr_env.ros import diagnostics as diag
 from gdpsr_env.ros import interface as itf
 from gdpsr_env.ros.params import ParamSpec, declare_validated, in_range, one_of, run_node
 from gdpsr_msgs.msg import EnvStatus, LearningStatus, PolicySnapshot
@@ -287,6 +288,8 @@ class AgentNode(EpisodeNode):
         self._resume_sources()
         self.recorder: BagWriter | None = None
         self._record_errors = 0
+        self._recorder_failure = ""  # why the recording stopped, if it did
+        self._actions_sent = 0
         self._before_recording: dict[str, tuple[str, Any]] = {}
         self._recording: list[tuple[str, Any, int]] | None = None  # the training episode's
         self._policy_pub = self.create_publisher(
@@ -316,6 +319,13 @@ class AgentNode(EpisodeNode):
         self._learner_thread.start()
         self.create_timer(STATUS_MIN_INTERVAL / 2, self._on_status_timer)
         self._publish_status()
+        self._step_rate = diag.Rate()
+        self._recent_rejections = diag.RecentCount()
+        self._recent_faults = diag.RecentCount()
+        self._recent_record_errors = diag.RecentCount()
+        self._diagnostics = diag.Diagnostics(
+            self, "learning", self.diagnose, callback_group=self._service_group
+        )
         self.get_logger().info(
             f"agent ready: mode={self.p['mode']} epsilon={self.p['epsilon']} "
             f"rank={self.p['rank']} seed={self.p['seed']}; waiting for {itf.DESCRIBE_SERVICE}"
@@ -391,6 +401,7 @@ class AgentNode(EpisodeNode):
 
     def on_sent(self, decision: Any, data: bytes, stamp_ns: int) -> None:
         """Keep the actions of a training episode for the recording (as published)."""
+        self._actions_sent += 1
         if self.recorder is None:
             return
         if decision.step == 1:
@@ -408,6 +419,7 @@ class AgentNode(EpisodeNode):
                 self.recorder.write_trajectory(messages)
             except (OSError, ValueError) as exc:
                 self.get_logger().error(f"recording failed, stopped: {exc}")
+                self._recorder_failure = f"{type(exc).__name__}: {exc}"
                 self.recorder = None
 
     def close(self) -> None:
@@ -648,6 +660,66 @@ class AgentNode(EpisodeNode):
             msg.rejected_kinds = kinds
             msg.rejected_counts = [int(s.rejected[k]) for k in kinds]
             return msg
+
+    def diagnose(self) -> diag.Report:
+        """The agent's ``/diagnostics`` report: acting, inputs, learning, recording.
+
+        ERROR: halted, or the recording failed. WARN: observations rejected or filter faults
+        in the last :data:`~gdpsr_env.ros.diagnostics.WARN_WINDOW` seconds, learning more
+        than two batches behind, non-trajectory messages not recorded lately.
+        """
+        r = diag.Report()
+        with self._lock:
+            s = self.session
+            rejected = dict(s.rejected) if s is not None else {}
+            n = s.n_trajectories if s is not None else 0
+            overdue = 0
+            if s is not None and not s.finished:
+                due = s.first_batch if s.handed_out == 0 else s.batch
+                overdue = max(0, n - s.handed_out - due)
+            live_faults = s.filter_faults if s is not None else 0
+            faults = self._faults_total + live_faults
+            batch = int(self.p["batch"])
+            recording, failure = self.recorder is not None, self._recorder_failure
+            recorded = self.recorder.n_trajectories if self.recorder is not None else 0
+            record_errors, halted = self._record_errors, self.halted
+        rate = self._step_rate.update(self._actions_sent)
+        recent = self._recent_rejections.update(sum(rejected.values()))
+        recent_faults = self._recent_faults.update(faults)
+        recent_record = self._recent_record_errors.update(record_errors)
+        if self.bag_path is None:
+            recorder = "off"
+        elif failure:
+            recorder = f"failed: {failure}"
+        else:
+            recorder = f"recording ({recorded} trajectories)" if recording else "not open yet"
+        r.values = {
+            "step_rate_hz": f"{rate:.1f}",
+            "trajectories": str(n),
+            "iteration": str(s.iteration if s is not None else 0),
+            "rejected_observations": diag.counts_text(rejected),
+            "rejected_recent": str(recent),
+            "filter_faults_total": str(faults),
+            "learning_lag_trajectories": str(overdue),
+            "recorder": recorder,
+            "record_errors": str(record_errors),
+        }
+        if halted:
+            r.raise_to(diag.ERROR, f"halted: {halted}")
+        if failure:
+            r.raise_to(diag.ERROR, f"recording failed, stopped: {failure}")
+        if recent:
+            r.raise_to(diag.WARN, f"{recent} observation(s) rejected in the last "
+                       f"{diag.WARN_WINDOW:g} s")  # fmt: skip
+        if recent_faults:
+            r.raise_to(diag.WARN, f"{recent_faults} filter fault(s) lately")
+        if overdue > 2 * batch:
+            r.raise_to(diag.WARN, f"learning {overdue} trajectories behind")
+        if recent_record:
+            r.raise_to(diag.WARN, f"{recent_record} message(s) not recorded lately")
+        if s is None and not halted:
+            r.messages.append(f"waiting for {itf.DESCRIBE_SERVICE}")
+        return r
 
     @staticmethod
     def _iteration_faults(learner: GoalDirectedLearner) -> int:

@@ -20,6 +20,7 @@ from gdpsr_agent.ros.episode_node import EpisodeNode
 from gdpsr_agent.ros.snapshot import snapshot_to_policy
 from gdpsr_agent.session import AgentSession, InstalledPolicy, Observed
 from gdpsr_env.oracle import wilson_interval
+from gdpsr_env.ros import diagnostics as diag
 from gdpsr_env.ros import interface as itf
 from gdpsr_env.ros.params import ParamSpec, declare_validated, in_range, run_node
 from gdpsr_msgs.msg import EvaluationResult, PolicySnapshot
@@ -71,7 +72,48 @@ class PolicyRunnerNode(EpisodeNode):
             callback_group=self._control_group,
             event_callbacks=itf.SUBSCRIPTION_EVENTS,
         )
+        self._actions_sent = 0
+        self._step_rate = diag.Rate()
+        self._recent_snapshots = diag.RecentCount()
+        self._recent_rejections = diag.RecentCount()
+        self._diagnostics = diag.Diagnostics(self, "policy runner", self.diagnose)
         self.get_logger().info(f"runner ready: waiting for a policy on {itf.POLICY_TOPIC}")
+
+    def on_sent(self, decision: Any, data: bytes, stamp_ns: int) -> None:
+        """Count the actions sent (the step rate of ``/diagnostics``)."""
+        self._actions_sent += 1
+
+    def diagnose(self) -> diag.Report:
+        """The runner's ``/diagnostics`` report: episodes, success, rejected inputs.
+
+        ERROR: halted. WARN: a policy snapshot or an observation rejected in the last
+        :data:`~gdpsr_env.ros.diagnostics.WARN_WINDOW` seconds.
+        """
+        with self._lock:
+            s, policy, halted = self.session, self.policy, self.halted
+            rejected = dict(s.rejected) if s is not None else {}
+            episodes, successes = len(self._returns), self._successes
+            snapshots = self.rejected_snapshots
+        rate = self._step_rate.update(self._actions_sent)
+        recent_snapshots = self._recent_snapshots.update(snapshots)
+        recent = self._recent_rejections.update(sum(rejected.values()))
+        r = diag.Report(values={
+            "step_rate_hz": f"{rate:.1f}",
+            "episodes": str(episodes),
+            "successes": str(successes),
+            "policy_iteration": str(policy.iteration) if policy is not None else "none",
+            "rejected_snapshots": str(snapshots),
+            "rejected_observations": diag.counts_text(rejected),
+        })  # fmt: skip
+        if halted:
+            r.raise_to(diag.ERROR, f"halted: {halted}")
+        if recent_snapshots:
+            r.raise_to(diag.WARN, f"{recent_snapshots} policy snapshot(s) rejected lately")
+        if recent:
+            r.raise_to(diag.WARN, f"{recent} observation(s) rejected lately")
+        if policy is None:
+            r.messages.append(f"waiting for a policy on {itf.POLICY_TOPIC}")
+        return r
 
     def _on_parameters(self, changes: dict[str, Any]) -> str | None:
         with self._lock:

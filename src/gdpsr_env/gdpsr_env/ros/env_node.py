@@ -28,6 +28,7 @@ from visualization_msgs.msg import MarkerArray
 
 from gdpsr_env.gridworld import GridMap, load_map
 from gdpsr_env.pomdp import POMDP, Simulator
+from gdpsr_env.ros import diagnostics as diag
 from gdpsr_env.ros import interface as itf
 from gdpsr_env.ros import visuals, wire
 from gdpsr_env.ros.dedicated import DedicatedSubscription
@@ -136,6 +137,9 @@ class EnvNode(Node):
             raw=True,  # CDR bytes, unpacked by gdpsr_env.ros.wire (no message objects per step)
             name="gdpsr-actions",
         )
+        self._step_rate = diag.Rate()
+        self._recent_rejections = diag.RecentCount()
+        self._diagnostics = diag.Diagnostics(self, "simulator", self.diagnose)
         self.create_service(DescribeEnv, itf.DESCRIBE_SERVICE, self._on_describe)
         self.create_service(Reset, itf.RESET_SERVICE, self._on_reset)
         self.create_timer(STATUS_MIN_INTERVAL, self._on_status_timer)
@@ -352,6 +356,31 @@ class EnvNode(Node):
             msg.rejected_counts = [self._rejected[k] for k in kinds]
             self._status_dirty = False
         return msg
+
+    def diagnose(self) -> diag.Report:
+        """The env's ``/diagnostics`` report: step rate, episodes, rejected actions.
+
+        WARN while an action was rejected in the last
+        :data:`~gdpsr_env.ros.diagnostics.WARN_WINDOW` seconds; OK otherwise.
+        """
+        with self._lock:
+            executed, completed, succeeded = self._executed, self._completed, self._succeeded
+            rejected, world = dict(self._rejected), str(self._settings["world"])
+        rate = self._step_rate.update(executed)
+        recent = self._recent_rejections.update(sum(rejected.values()))
+        r = diag.Report(values={
+            "world": world,
+            "step_rate_hz": f"{rate:.1f}",
+            "actions_executed": str(executed),
+            "episodes_completed": str(completed),
+            "episodes_succeeded": str(succeeded),
+            "rejected_actions": diag.counts_text(rejected),
+            "rejected_recent": str(recent),
+        })  # fmt: skip
+        if recent:
+            r.raise_to(diag.WARN, f"{recent} action(s) rejected in the last "
+                       f"{diag.WARN_WINDOW:g} s")  # fmt: skip
+        return r
 
     def _on_status_timer(self) -> None:
         now = self.get_clock().now().nanoseconds * 1e-9

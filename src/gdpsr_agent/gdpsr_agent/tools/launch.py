@@ -129,6 +129,12 @@ def _substitute(text: str, args: Mapping[str, str]) -> str:
     return out
 
 
+def _absolute(namespace: str) -> str:
+    """A relative namespace made absolute, as launch_ros does (rcl's ``__ns`` needs it)."""
+    namespace = namespace.strip()
+    return namespace if not namespace or namespace.startswith("/") else f"/{namespace}"
+
+
 def _condition(element: ET.Element, args: Mapping[str, str]) -> bool:
     enabled = True
     for attr, want in (("if", True), ("unless", False)):
@@ -190,7 +196,7 @@ def read_launch(
                         package=_substitute(element.attrib["pkg"], args),
                         executable=_substitute(element.attrib["exec"], args),
                         name=_substitute(element.attrib["name"], args),
-                        namespace=_substitute(element.get("namespace", ""), args),
+                        namespace=_absolute(_substitute(element.get("namespace", ""), args)),
                         params=tuple(params),
                         enabled=_condition(element, args),
                     )

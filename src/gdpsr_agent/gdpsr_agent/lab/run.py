@@ -1,10 +1,12 @@
 """Running experiments: many independent learning runs, locally in parallel or on Dask.
 
 The runner behind ``scripts/experiment`` and ``scripts/bench`` (numpy, scipy, scikit-learn,
-joblib; no rclpy). It registers the built-in methods ``"adaptive"`` and ``"regular"`` (both
-:func:`~gdpsr_agent.loop.run_learning`) and imports the modules whose methods and presets
-register themselves (:mod:`gdpsr_agent.lab.presets`, :mod:`gdpsr_agent.lab.beyond`), so that
-every name is known here and in every worker process.
+joblib; no rclpy). It registers the built-in methods ``"adaptive"`` and ``"regular"`` (the
+paper's learner) and ``"suffix"`` and ``"suffix-regular"``
+(:class:`~gdpsr_agent.suffix_learner.SuffixLearner`, keyword arguments in option ``suffix``),
+all through :func:`~gdpsr_agent.loop.run_learning`, and imports the modules whose methods and
+presets register themselves (:mod:`gdpsr_agent.lab.presets`, :mod:`gdpsr_agent.lab.beyond`),
+so that every name is known here and in every worker process.
 """
 
 from __future__ import annotations
@@ -97,6 +99,45 @@ _adaptive_method = _learning_method("adaptive")
 _regular_method = _learning_method("regular")
 register_method("adaptive", _adaptive_method)
 register_method("regular", _regular_method, uses_epsilon=False)
+
+
+def _suffix_learning_method(mode: str) -> MethodFn:
+    def method(world, budget, eval_every, seed, options):
+        from gdpsr_agent.loop import run_learning
+        from gdpsr_agent.suffix_learner import SuffixLearner
+
+        kwargs = dict(options.get("suffix", {}))
+        eps = options.get("epsilon")
+        if eps is not None:
+            kwargs["epsilon"] = float(eps)
+        learner = SuffixLearner(world.n_actions, world.n_observations, mode=mode, **kwargs)
+        clock = options.get("_clock")
+
+        def callback(_learner, _n, success):
+            if clock is not None and success is not None:
+                clock[1].append(time.perf_counter() - clock[0])
+
+        # replanning is cheap: the first batch is one ordinary batch, not the paper's 100
+        return run_learning(
+            world,
+            learner,
+            int(budget),
+            int(eval_every),
+            first_batch=int(options.get("first_batch", options.get("batch", 10))),
+            batch=int(options.get("batch", 10)),
+            seed=seed,
+            callback=callback,
+            n_eval=int(options.get("n_eval", 100)),
+        )
+
+    method.__name__ = method.__qualname__ = f"_suffix_{mode}_method"
+    return method
+
+
+_suffix_method = _suffix_learning_method("adaptive")
+_suffix_regular_method = _suffix_learning_method("regular")
+register_method("suffix", _suffix_method)
+register_method("suffix-regular", _suffix_regular_method, uses_epsilon=False)
 
 
 # ---------------------------------------------------------------------------------- execution

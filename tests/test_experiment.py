@@ -17,6 +17,7 @@ from gdpsr_agent.lab.registry import (
     RunResult,
     get_method,
     get_preset,
+    load_problem,
     presets,
     register_method,
     register_preset,
@@ -326,6 +327,22 @@ def test_cli_set_gives_learner_arguments(tmp_path):
             cli.build_spec(cli.parse_args(["--set", bad]))
     with pytest.raises(SystemExit):
         cli.parse_args(["--set", "rank=4", "--through-ros"])
+
+
+def test_random_worlds_resolve_in_load_problem_and_the_cli():
+    from gdpsr_agent.lab import experiment as cli
+    from gdpsr_env.worlds import load_world
+
+    spec = cli.build_spec(cli.parse_args(["--world", "random:7", "--runs", "2"]))
+    assert spec.world == "random:7"
+    pomdp = load_problem(spec.world)
+    assert pomdp.name == "random:7" and pomdp.max_steps == 11
+    assert pomdp.key() == load_world("random:7").key()
+    assert load_problem("random:7") is pomdp  # cached per process
+    assert load_problem("random:8").key() != pomdp.key()
+    for bad in ("random:x", "random:-1"):
+        with pytest.raises(ValueError, match="bad random world"):
+            load_problem(bad)
 
 
 def test_markdown_table(tiny_result):

@@ -53,7 +53,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )
     p.add_argument("--preset", help=f"named experiment ({', '.join(presets())})")
     p.add_argument("--list-presets", action="store_true", help="print the presets and exit")
-    p.add_argument("--world", help="gw25, gw47, tiger, or a .map/.pomdp path (default gw25)")
+    p.add_argument(
+        "--world",
+        help="gw25, gw47, psrtoolbox52, tiger, random:SEED (a generated map) or a .map/.pomdp "
+        "path (default gw25)",
+    )
     p.add_argument(
         "--mode",
         nargs="+",

@@ -277,7 +277,7 @@ _WORLD_CACHE: dict[str, Any] = {}
 
 
 def load_problem(world: str):
-    """The POMDP of a world name or path (cached per process)."""
+    """The POMDP of a world name (builtin or ``random:SEED``) or path (cached per process)."""
     from gdpsr_env.worlds import load_world
 
     key = str(world)

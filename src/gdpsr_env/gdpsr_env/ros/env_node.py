@@ -26,13 +26,13 @@ from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
 from visualization_msgs.msg import MarkerArray
 
-from gdpsr_env.gridworld import GridMap, load_map
+from gdpsr_env.gridworld import GridMap
 from gdpsr_env.pomdp import POMDP, Simulator
 from gdpsr_env.ros import interface as itf
 from gdpsr_env.ros import visuals, wire
 from gdpsr_env.ros.dedicated import DedicatedSubscription
 from gdpsr_env.ros.params import ParamSpec, declare_validated, in_range, run_node
-from gdpsr_env.worlds import load_world, world_path
+from gdpsr_env.worlds import load_world, world_map
 from gdpsr_msgs.msg import Action, EnvStatus, Observation
 from gdpsr_msgs.srv import DescribeEnv, Reset
 
@@ -40,8 +40,6 @@ from gdpsr_msgs.srv import DescribeEnv, Reset
 STATUS_PERIOD = 2.0
 #: Minimum seconds between two status publications caused by traffic.
 STATUS_MIN_INTERVAL = 0.2
-#: File suffixes of gridworld maps (other worlds are .pomdp files).
-MAP_SUFFIXES = (".map", ".txt")
 #: Seconds between two warnings of the same rejection kind.
 WARN_THROTTLE = 5.0
 
@@ -56,8 +54,8 @@ PARAMS = (
     ParamSpec(
         "world",
         "gw25",
-        "Builtin world name (gw25, gw47, tiger) or path to a map or .pomdp"
-        " file. Changes apply from the next episode.",
+        "Builtin world name (gw25, gw47, psrtoolbox52, tiger), random:SEED (a generated map) or"
+        " path to a map or .pomdp file. Changes apply from the next episode.",
     ),
     ParamSpec(
         "max_steps",
@@ -96,6 +94,43 @@ PARAMS = (
 )
 
 
+def build_world(settings: dict[str, Any]) -> tuple[POMDP, GridMap | None]:
+    """The POMDP of the env node's ``settings`` and, for a gridworld, its map.
+
+    Parameters
+    ----------
+    settings : dict
+        The node's ``world``, ``max_steps``, ``success_prob`` and ``goal`` values: ``world`` is
+        anything :func:`gdpsr_env.worlds.load_world` accepts (a builtin name, ``random:SEED``,
+        a map or ``.pomdp`` path).
+
+    Returns
+    -------
+    (POMDP, GridMap or None)
+        The world, and its map (None for a ``.pomdp`` world).
+
+    Raises
+    ------
+    ValueError
+        On a world that cannot be loaded, or a goal given for a ``.pomdp`` world.
+
+    """
+    world = settings["world"]
+    goal = tuple(settings["goal"])
+    grid = world_map(world)  # None for a .pomdp world
+    if grid is None:
+        if goal != (-1, -1):
+            raise ValueError(f"goal applies to gridworld maps only, not {world!r}")
+        return load_world(world, max_steps=settings["max_steps"]), None
+    pomdp = load_world(
+        world,
+        max_steps=settings["max_steps"],
+        success_prob=settings["success_prob"],
+        goal=None if goal == (-1, -1) else goal,
+    )
+    return pomdp, grid
+
+
 class EnvNode(Node):
     """ROS 2 adapter around :class:`gdpsr_env.pomdp.Simulator`."""
 
@@ -104,7 +139,7 @@ class EnvNode(Node):
         self._lock = threading.Lock()
         values = declare_validated(self, PARAMS, self._on_parameters)
         self._settings: dict[str, Any] = dict(values)
-        self._pomdp, self._grid = self._build_world(self._settings)
+        self._pomdp, self._grid = build_world(self._settings)
         self._sim = Simulator(self._pomdp, seed=values["seed"])
         self._sim.reset()
         self._episode_goal = self._goal_cell()
@@ -156,23 +191,6 @@ class EnvNode(Node):
         super().destroy_node()
 
     # ---- world ---------------------------------------------------------------------------
-    def _build_world(self, settings: dict[str, Any]) -> tuple[POMDP, GridMap | None]:
-        """The POMDP for ``settings`` and, for a gridworld, its map."""
-        world = settings["world"]
-        goal = tuple(settings["goal"])
-        if world_path(world).suffix.lower() not in MAP_SUFFIXES:
-            if goal != (-1, -1):
-                raise ValueError(f"goal applies to gridworld maps only, not {world!r}")
-            return load_world(world, max_steps=settings["max_steps"]), None
-        grid = load_map(world_path(world))
-        pomdp = load_world(
-            world,
-            max_steps=settings["max_steps"],
-            success_prob=settings["success_prob"],
-            goal=None if goal == (-1, -1) else goal,
-        )
-        return pomdp, grid
-
     def _goal_cell(self) -> tuple[int, int]:
         """Goal cell in force for the current episode's settings, (-1, -1) without one."""
         if self._grid is None:
@@ -183,7 +201,7 @@ class EnvNode(Node):
     def _on_parameters(self, changes: dict[str, Any]) -> str | None:
         settings = {**self._settings, **changes}
         try:
-            pomdp, grid = self._build_world(settings)
+            pomdp, grid = build_world(settings)
         except (ValueError, OSError) as exc:
             return f"refused: {exc}"
         with self._lock:

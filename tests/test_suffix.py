@@ -186,8 +186,9 @@ def test_sticky_ties_make_a_persistent_walk(tiny):
     def repeat_share(sticky):
         states = SuffixStates(model, None, sticky=sticky)
         trajectories = run_episodes(tiny, EpsilonGreedyPolicy(eps), states, 400, rng)
-        pairs = [(a, b) for t in trajectories for a, b in zip(t.actions[:-1], t.actions[1:], strict=True)]
-        return np.mean([a == b for a, b in pairs])
+        repeats = [np.mean(t.actions[1:] == t.actions[:-1]) for t in trajectories if len(t) > 1]
+        weights = [len(t) - 1 for t in trajectories if len(t) > 1]
+        return np.average(repeats, weights=weights)
 
     # sticky: the previous action is the greedy one, kept with probability 1 - eps
     assert repeat_share(True) == pytest.approx(1 - eps, abs=0.04)

@@ -36,14 +36,14 @@ class SuffixLearner:
     mode : {"adaptive", "regular"}, default="adaptive"
         ``"adaptive"``: relearn and replan after every batch and behave epsilon-greedily on the
         plan; ``"regular"``: uniformly random behaviour, plan on demand.
-    epsilon : float, default=0.2
+    epsilon : float, default=0.1
         Exploration of the epsilon-greedy behaviour policy.
     max_depth, smoothing
         Passed to :class:`~gdpsr_agent.suffix.SuffixModel`.
     bonus : float, default=0.0
         Weight of the count-based exploration bonus of the behaviour policy (the greedy policy
         never uses it).
-    sticky : bool, default=False
+    sticky : bool, default=True
         Behaviour breaks exact ties towards the previous action (a persistent random walk
         where the plan knows nothing; see :class:`~gdpsr_agent.suffix.SuffixStates`).
     gamma : float, default=0.95
@@ -72,11 +72,11 @@ class SuffixLearner:
         n_actions: int,
         n_observations: int,
         mode: str = "adaptive",
-        epsilon: float = 0.2,
+        epsilon: float = 0.1,
         max_depth: int = 3,
         smoothing: float = 4.0,
         bonus: float = 0.0,
-        sticky: bool = False,
+        sticky: bool = True,
         gamma: float = 0.95,
         horizon: int | None = None,
         random_state=None,

@@ -344,6 +344,23 @@ register_preset(
     },
 )
 
+# The suffix-tree learner (gdpsr_agent.suffix_learner) against the paper's, paired by run on the
+# paper's schedule; its epsilon is the one chosen on the tuning maps (lab.many_worlds).
+for _world in ("gw25", "gw47"):
+    register_preset(
+        f"suffix-{_world}",
+        {
+            "world": _world,
+            "budget": 600,
+            "eval_every": 50,
+            "runs": 100,
+            "seed": 0,
+            "curves": [("adaptive", 0.2), ("suffix", 0.1)],
+            "description": f"suffix-tree model + exact planning (eps 0.1) vs the paper's "
+            f"learner (eps 0.2) on {_world.upper()}",
+        },
+    )
+
 
 # ------------------------------------------------------------------------------------ figures
 def first_reaching(curve: dict, level: float) -> int | None:

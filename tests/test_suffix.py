@@ -7,7 +7,7 @@ import pytest
 
 from gdpsr_agent.loop import run_episodes, run_learning, sample_trajectories
 from gdpsr_agent.policies import EpsilonGreedyPolicy, UniformRandomPolicy
-from gdpsr_agent.suffix import START, SuffixModel, SuffixStates, plan_values
+from gdpsr_agent.suffix import START, SuffixModel, SuffixStates, plan_values, time_token
 from gdpsr_agent.suffix_learner import SuffixLearner
 from gdpsr_agent.trajectory import Trajectory
 from gdpsr_env.gridworld import make_gridworld, parse_map
@@ -112,6 +112,24 @@ def test_state_is_the_deepest_known_suffix_and_successors_agree():
         assert max(model.depths()) <= depth
 
 
+def test_timed_contexts_are_stamped_and_move_on_like_plain_ones(tiny):
+    data = sample_trajectories(tiny, UniformRandomPolicy(), None, None, 80, 6)
+    model = SuffixModel(4, 16, max_depth=2, timed=True).fit(data)
+    plain, stamped = model.index_[(START,)], model.index_[(time_token(0), START)]
+    # the start context only occurs at step 0: both count every episode's first step
+    np.testing.assert_array_equal(model.counts_[stamped], model.counts_[plain])
+    assert model.counts_[plain].sum() == len(data)
+    assert model.node((START,), 0) == stamped and model.node((START,)) == plain
+    assert model.node((START,), 5) == plain  # no step-5 start context was ever seen
+    table = model.timed_nodes(8)
+    assert table[0, plain] == stamped and table[1, plain] == plain
+    outcomes = np.flatnonzero(model.counts_[0].sum(axis=0) > 0)
+    successors = model.successors(outcomes)
+    np.testing.assert_array_equal(successors[stamped], successors[plain])
+    P, _ = model.predictions()
+    np.testing.assert_allclose(P.sum(axis=2), 1.0)
+
+
 def test_predictions_converge_to_a_markov_worlds_probabilities():
     world = chain_world(p_stay=0.25)
     errors = []
@@ -145,16 +163,18 @@ def test_validation():
 
 
 # ---------------------------------------------------------------------------------- planning
-def test_value_iteration_is_exact_on_a_markov_world():
+@pytest.mark.parametrize("timed", [False, True])
+def test_value_iteration_is_exact_on_a_markov_world(timed):
     """With all contexts well seen, Q equals the world's own finite-horizon values."""
     world = chain_world(p_stay=0.25)
     data = sample_trajectories(world, UniformRandomPolicy(), None, None, 4000, 2)
-    model = SuffixModel(2, 3, max_depth=2, smoothing=1e-6).fit(data)
+    model = SuffixModel(2, 3, max_depth=2, smoothing=1e-6, timed=timed).fit(data)
     plan = plan_values(model, horizon=6, gamma=1.0)
-    start = model.node((START,))
+    start = model.node((START,), 0)
     # from s0 with h steps left, the best is always "go": P(reach s2 within h) with two
     # successes needed, each step succeeding w.p. 0.75
-    for h in range(1, 7):
+    # a step-stamped start node is at step 0: only its value with all 6 steps left is defined
+    for h in [6] if timed else range(1, 7):
         exact = 1.0 - sum(
             (0.75**k) * (0.25 ** (h - k)) * math.comb(h, k) for k in range(0, 2) if k <= h
         )

@@ -26,10 +26,17 @@ import numpy as np
 
 from gdpsr_agent.trajectory import Trajectory
 
-__all__ = ["SuffixModel", "SuffixPlan", "SuffixStates", "plan_values"]
+__all__ = ["SuffixModel", "SuffixPlan", "SuffixStates", "plan_values", "time_token"]
 
 #: Token of the start of an episode (pairs are non-negative integers).
 START = -1
+
+
+def time_token(step: int) -> int:
+    """The token of step number ``step`` (0-based) of an episode (below :data:`START`)."""
+    return -2 - int(step)
+
+
 _ROOT_PSEUDOCOUNT = 1e-3
 
 
@@ -53,6 +60,11 @@ class SuffixModel:
         Dirichlet weight ``alpha`` of the shorter context:
         ``p(y | c, a) = (N(c, a, y) + alpha p(y | c', a)) / (N(c, a) + alpha)`` with ``c'`` the
         context ``c`` without its oldest token. Larger values trust long contexts later.
+    timed : bool, default=False
+        Also count every full context stamped with the step number ``t`` of the episode (a
+        token older than all others, so it is the first detail smoothing drops): a
+        finite-horizon problem from a fixed start is not stationary, and the step number
+        tells apart places whose recent pairs look alike.
 
     Attributes
     ----------
@@ -75,11 +87,13 @@ class SuffixModel:
         n_observations: int,
         max_depth: int = 3,
         smoothing: float = 4.0,
+        timed: bool = False,
     ) -> None:
         self.n_actions = n_actions
         self.n_observations = n_observations
         self.max_depth = max_depth
         self.smoothing = smoothing
+        self.timed = timed
 
     # ---------------------------------------------------------------------------- helpers
     @property
@@ -165,6 +179,10 @@ class SuffixModel:
                     node = self._node(context[len(context) - k :])
                     self._counts[node, a, y] += 1.0
                     self._rewards[node, a, y] += r
+                if self.timed:
+                    node = self._node((time_token(t), *context))
+                    self._counts[node, a, y] += 1.0
+                    self._rewards[node, a, y] += r
                 context = self.push(context, a, y)
             self.n_trajectories_ += 1
             self.max_length_ = max(self.max_length_, n)
@@ -176,16 +194,40 @@ class SuffixModel:
         return self.partial_fit(trajectories)
 
     # ---------------------------------------------------------------------------- prediction
-    def node(self, context: tuple) -> int:
-        """The deepest node of the tree that is a suffix of ``context`` (its state)."""
+    def node(self, context: tuple, step: int | None = None) -> int:
+        """The deepest node of the tree that is a suffix of ``context`` (its state).
+
+        With ``timed`` and the episode's ``step`` given, the step-stamped context is tried
+        first.
+        """
         if not hasattr(self, "index_"):
             raise ValueError("not fitted: call fit / partial_fit first")
         index = self.index_
+        if self.timed and step is not None:
+            i = index.get((time_token(step), *context))
+            if i is not None:
+                return i
         for k in range(len(context), 0, -1):
             i = index.get(context[len(context) - k :])
             if i is not None:
                 return i
         return 0
+
+    def timed_nodes(self, horizon: int) -> np.ndarray:
+        """``(horizon + 1, n_nodes_)``: the step-``t`` stamped node of each plain node.
+
+        Row ``t`` maps a node to its stamped version at step ``t`` where the tree has one and
+        to itself elsewhere (all rows are the identity unless ``timed``).
+        """
+        table = np.tile(np.arange(self.n_nodes_, dtype=np.int64), (int(horizon) + 1, 1))
+        if self.timed:
+            index = self.index_
+            for i, key in enumerate(self.keys_):
+                if key and key[0] <= time_token(0):
+                    t = time_token(0) - key[0]
+                    if t <= horizon:
+                        table[t, index[key[1:]]] = i
+        return table
 
     def depths(self) -> np.ndarray:
         """``(n_nodes_,)`` context length of every node."""
@@ -239,7 +281,10 @@ class SuffixModel:
         A, K = int(self.n_actions), int(self.max_depth)
         index, keys = self.index_, self.keys_
         depth = self.depths()
-        short = np.flatnonzero(depth <= K - 1)
+        plain = np.fromiter(
+            (not k or k[0] > time_token(0) for k in keys), dtype=bool, count=self.n_nodes_
+        )
+        short = np.flatnonzero((depth <= K - 1) & plain)
         short = short[np.argsort(depth[short], kind="stable")]
         table = np.zeros((self.n_nodes_, A, outcomes.size), dtype=np.int64)
         tokens = [[self.token(a, y) for y in outcomes] for a in range(A)]
@@ -251,12 +296,15 @@ class SuffixModel:
                 for j, tok in enumerate(tokens[a]):
                     c = index.get((*key, tok))
                     row[a, j] = c if c is not None else (base[a, j] if base is not None else 0)
-        tail = np.fromiter(
-            (index[k[len(k) - (K - 1) :]] if K > 1 and k else 0 for k in keys),
-            dtype=np.int64,
-            count=self.n_nodes_,
-        )
-        return table[tail]
+        stamped = time_token(0)
+
+        def tail(k: tuple) -> int:
+            if k and k[0] <= stamped:  # a step-stamped context moves on like its plain one
+                k = k[1:]
+            return index[k[len(k) - (K - 1) :]] if K > 1 and k else 0
+
+        tails = np.fromiter((tail(k) for k in keys), dtype=np.int64, count=self.n_nodes_)
+        return table[tails]
 
 
 @dataclass(frozen=True)
@@ -334,13 +382,16 @@ def plan_values(
     scale = float(np.abs(model.reward_sums_ / np.maximum(N, 1.0)).max()) or 1.0
     extra = bonus * scale / np.sqrt(N.sum(axis=2) + 1.0) if bonus > 0 else None
     q_explore = np.zeros_like(q) if extra is not None else q
+    stamped = model.timed_nodes(horizon) if model.timed else None
     v = np.zeros(n_nodes)
     v_explore = np.zeros(n_nodes)
     for h in range(1, horizon + 1):
-        q[h] = np.einsum("nay,nay->na", P, R + go_on * v[succ])
+        # h steps left: this is step horizon - h, its successors are at the next step
+        nxt = succ if stamped is None else stamped[horizon - h + 1][succ]
+        q[h] = np.einsum("nay,nay->na", P, R + go_on * v[nxt])
         v = q[h].max(axis=1)
         if extra is not None:
-            q_explore[h] = np.einsum("nay,nay->na", P, R + go_on * v_explore[succ]) + extra
+            q_explore[h] = np.einsum("nay,nay->na", P, R + go_on * v_explore[nxt]) + extra
             v_explore = q_explore[h].max(axis=1)
     return SuffixPlan(q, q_explore, horizon)
 
@@ -388,8 +439,11 @@ class SuffixStates:
         if self.plan is None:
             q = np.zeros((len(idx), int(self.model.n_actions)))
         else:
+            step = int(steps_taken)
             nodes = np.fromiter(
-                (self.model.node(self.contexts[i]) for i in idx), dtype=np.int64, count=len(idx)
+                (self.model.node(self.contexts[i], step) for i in idx),
+                dtype=np.int64,
+                count=len(idx),
             )
             q = self.plan.values(nodes, steps_taken, self.explore)
         if self.sticky:

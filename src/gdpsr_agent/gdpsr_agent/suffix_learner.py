@@ -38,7 +38,7 @@ class SuffixLearner:
         plan; ``"regular"``: uniformly random behaviour, plan on demand.
     epsilon : float, default=0.1
         Exploration of the epsilon-greedy behaviour policy.
-    max_depth, smoothing
+    max_depth, smoothing, timed
         Passed to :class:`~gdpsr_agent.suffix.SuffixModel`.
     bonus : float, default=0.0
         Weight of the count-based exploration bonus of the behaviour policy (the greedy policy
@@ -75,6 +75,7 @@ class SuffixLearner:
         epsilon: float = 0.1,
         max_depth: int = 3,
         smoothing: float = 4.0,
+        timed: bool = False,
         bonus: float = 0.0,
         sticky: bool = True,
         gamma: float = 0.95,
@@ -87,6 +88,7 @@ class SuffixLearner:
         self.epsilon = epsilon
         self.max_depth = max_depth
         self.smoothing = smoothing
+        self.timed = timed
         self.bonus = bonus
         self.sticky = sticky
         self.gamma = gamma
@@ -100,6 +102,7 @@ class SuffixLearner:
         "epsilon",
         "max_depth",
         "smoothing",
+        "timed",
         "bonus",
         "sticky",
         "gamma",
@@ -143,7 +146,11 @@ class SuffixLearner:
         ):
             raise ValueError(f"horizon must be a positive integer or None, got {self.horizon!r}")
         self.model_ = SuffixModel(
-            self.n_actions, self.n_observations, max_depth=self.max_depth, smoothing=self.smoothing
+            self.n_actions,
+            self.n_observations,
+            max_depth=self.max_depth,
+            smoothing=self.smoothing,
+            timed=self.timed,
         )
         self.model_._initialise()  # validates the model's parameters now
         self.trajectories_: list[Trajectory] = []

@@ -15,6 +15,7 @@ from rosutil import ROOT
 from gdpsr_agent.lab.registry import (
     ExperimentSpec,
     RunResult,
+    RunTask,
     get_method,
     get_preset,
     load_problem,
@@ -124,6 +125,21 @@ def test_committed_results_are_what_their_preset_reruns(name):
     assert len(runs) == spec.runs * len(spec.curves)
     assert {r.run for r in runs} == set(range(spec.runs))
     assert all(r.points[-1][0] == spec.budget for r in runs)
+
+
+@pytest.mark.parametrize("name", ["suffix-gw25", "suffix-gw47"])
+def test_committed_suffix_runs_rerun_to_their_numbers(name):
+    # the suffix learner's first evaluations take seconds: rerun run 0 to 100 trajectories
+    from gdpsr_agent.lab.run import execute_task
+
+    spec = get_preset(name)
+    committed = next(
+        r
+        for r in reusable_runs(spec, ROOT / "docs" / "results" / name)
+        if r.method == "suffix" and r.run == 0
+    )
+    task = RunTask(spec.world, "suffix", committed.epsilon, 0, spec.seed, 100, 50, {})
+    assert execute_task(task).points == committed.points[:2]
 
 
 def test_get_preset_returns_a_copy():

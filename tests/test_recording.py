@@ -330,3 +330,136 @@ def test_relearn_offline_from_a_bag_alone(tmp_path, capsys):
     mcap.write_bytes(mcap.read_bytes()[:-100])
     assert relearn.main([str(tmp_path / "bag"), "--out", str(tmp_path / "ck2")]) == 2
     assert "refused" in capsys.readouterr().err and not (tmp_path / "ck2.npz").exists()
+
+
+RECORDING_PROCESS = """
+import sys
+from gdpsr_agent.recorder import BagWriter, trajectory_messages
+from gdpsr_agent.trajectory import Trajectory
+import numpy as np
+
+rng = np.random.default_rng(0)
+w = BagWriter(sys.argv[1], {"n_actions": 4, "n_observations": 16, "world": "gw25"})
+i = 0
+while True:
+    i += 1
+    k = int(rng.integers(1, 12))
+    t = Trajectory(rng.integers(0, 4, k), rng.integers(0, 16, k), np.zeros(k), False)
+    w.write("/note", "std_msgs/msg/String", {"data": f"before {i}"})
+    w.write_trajectory(trajectory_messages(t, i, 10**9 * i))
+    print(i, flush=True)
+"""
+
+
+def anyreader_messages(bag):
+    from rosbags.highlevel import AnyReader
+
+    from gdpsr_agent.recording import typestore
+
+    with AnyReader([bag], default_typestore=typestore()) as reader:
+        return [(c.topic, reader.deserialize(raw, c.msgtype)) for c, _t, raw in reader.messages()]
+
+
+def test_a_sigkilled_recording_is_recovered_for_rosbags(tmp_path):
+    """SIGKILL a recording process (by its pid) mid-run; rosbags refuses the file until
+    scripts/bag recover completes it, keeping every committed trajectory."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    import yaml
+    from rosutil import ROOT
+
+    bag = tmp_path / "bag"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", RECORDING_PROCESS, str(bag)], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        for line in proc.stdout:
+            if int(line) >= 40:
+                break
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(30)
+    before = read_bag(bag)  # gdpsr's reader takes a crashed bag as it is
+    assert before.unfinished == ["bag_0.mcap"] and len(before.trajectories) >= 40
+    with pytest.raises(Exception, match="magic"):  # no footer: rosbags refuses the file
+        anyreader_messages(bag)
+    mcap_before = (bag / "bag_0.mcap").read_bytes()
+
+    dry = subprocess.run(
+        [str(ROOT / "scripts" / "bag"), "recover", "--dry-run", str(bag)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert dry.returncode == 0 and "would complete bag_0.mcap" in dry.stdout, dry.stderr
+    assert (bag / "bag_0.mcap").read_bytes() == mcap_before, "a dry run writes nothing"
+    done = subprocess.run(
+        [str(ROOT / "scripts" / "bag"), "recover", str(bag)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 0 and "completed bag_0.mcap" in done.stdout, done.stderr
+
+    # The standard reader now takes the bag: every complete trajectory, nothing else lost.
+    messages = anyreader_messages(bag)
+    observations = [m for topic, m in messages if topic == "/observation"]
+    assert len(observations) == sum(len(t) for t in before.trajectories)
+    assert [int(m.observation) for m in observations] == [
+        int(o) for t in before.trajectories for o in t.observations
+    ]
+    notes = [m.data for topic, m in messages if topic == "/note"]
+    assert notes[: len(before.trajectories)] == [
+        f"before {i + 1}" for i in range(len(before.trajectories))
+    ]
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["message_count"] == len(messages)
+    counts = {t["topic_metadata"]["name"]: t["message_count"]
+              for t in info["topics_with_message_count"]}  # fmt: skip
+    assert counts == {topic: sum(1 for t, _ in messages if t == topic) for topic in counts}
+    assert counts["/note"] == len(notes)
+    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
+           for t in info["topics_with_message_count"]}  # fmt: skip
+    assert "reliable" in qos["/observation"]
+    after = read_bag(bag)
+    assert after.unfinished == [] and len(after.trajectories) == len(before.trajectories)
+    assert all(same(a, b) for a, b in zip(after.trajectories, before.trajectories, strict=True))
+    # Recovering again finds nothing to do; the next writer takes the bag up.
+    again = subprocess.run(
+        [str(ROOT / "scripts" / "bag"), "recover", str(bag)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert again.returncode == 0 and "nothing to recover" in again.stdout
+    w = BagWriter(bag)
+    assert w.repaired == [] and w.n_trajectories == len(before.trajectories)
+    w.close()
+
+
+def test_recovery_refuses_a_live_recording_and_survives_its_own_crash(tmp_path, monkeypatch):
+    from gdpsr_agent import recorder
+    from gdpsr_agent.recorder import recover_bag
+
+    trajectories = some_trajectories(5)
+    w = record(tmp_path / "bag", trajectories, close=False)
+    with pytest.raises(BagError, match="running recorder"):
+        recover_bag(tmp_path / "bag")
+    crashed = tmp_path / "crashed"
+    shutil.copytree(tmp_path / "bag", crashed)  # what a crash leaves
+    w.close()
+
+    # A recovery that dies after rewriting the file, before metadata.yaml: the bag stays
+    # readable (the completed file is smaller than its committed size) and recoverable.
+    def crash(self):
+        raise OSError("killed (injected)")
+
+    monkeypatch.setattr(recorder.BagWriter, "_write_metadata", crash)
+    with pytest.raises(OSError, match="injected"):
+        recover_bag(crashed)
+    monkeypatch.undo()
+    assert len(read_bag(crashed).trajectories) == 5
+    report = recover_bag(crashed)
+    assert report.repaired == [] and report.n_trajectories == 5
+    contents = read_bag(crashed)
+    assert contents.unfinished == [] and len(contents.trajectories) == 5
+    assert len([m for m in anyreader_messages(crashed) if m[0] == "/observation"]) == sum(
+        len(t) for t in trajectories
+    )

@@ -6,12 +6,14 @@ the crash-safety contract this writer keeps.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import tempfile
 import threading
 import time
 from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -29,12 +31,19 @@ from gdpsr_agent.recording import (
     BagError,
     _read_records,
     _Record,
+    _scan_file,
     _trajectories_from,
     message_definition,
 )
 from gdpsr_agent.trajectory import Trajectory
 
-__all__ = ["METADATA_INTERVAL", "BagWriter", "trajectory_messages"]
+__all__ = [
+    "METADATA_INTERVAL",
+    "BagWriter",
+    "RecoveryReport",
+    "recover_bag",
+    "trajectory_messages",
+]
 
 #: Longest time (seconds) that ``metadata.yaml`` lags the recording while a writer is open.
 METADATA_INTERVAL = 1.0
@@ -130,6 +139,26 @@ def _atomic_write_text(path: Path, text: str, fsync: bool = True) -> None:
         raise
 
 
+def _lock_bag(path: Path, exclusive: bool) -> int:
+    """Take an advisory lock on the bag folder; return its descriptor (close it to unlock).
+
+    A writer holds a shared lock while it records, :func:`recover_bag` an exclusive one, so a
+    recovery never rewrites the file of a live recorder (the kernel drops the lock of a killed
+    process: a crashed recorder's bag is free at once).
+    """
+    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        fcntl.flock(fd, (fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH) | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        who = "a running recorder is writing to it" if exclusive else "it is being recovered"
+        raise BagError(f"{path}: {who}; try again once it is done") from None
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd
+
+
 # --------------------------------------------------------------------------------- writing
 def _stamp(t_ns: int) -> dict[str, int]:
     return {"sec": int(t_ns // 1_000_000_000), "nanosec": int(t_ns % 1_000_000_000)}
@@ -200,14 +229,54 @@ class BagWriter:
         observation_topic: str = OBSERVATION_TOPIC,
         fsync: bool = True,
     ) -> None:
+        self._init_fields(path, fsync)
+        self.action_topic = action_topic
+        self.observation_topic = observation_topic
+        self.path.mkdir(parents=True, exist_ok=True)
+        self._lock_fd = _lock_bag(self.path, exclusive=False)
+        try:
+            self._open(info, action_topic, observation_topic)
+        except BaseException:
+            self._unlock()
+            raise
+
+    def _open(
+        self, info: dict[str, Any] | None, action_topic: str, observation_topic: str
+    ) -> None:
         from mcap.writer import CompressionType
         from mcap.writer import Writer as McapWriter
 
+        if (self.path / "metadata.yaml").exists():
+            self._open_existing()
+        elif any(self.path.iterdir()):
+            raise BagError(f"{self.path} exists, is not empty and has no metadata.yaml")
+        self._custom.update({"gdpsr.format": FORMAT, "gdpsr.version": VERSION})
+        for key, value in (info or {}).items():
+            self._custom[f"gdpsr.{key}"] = json.dumps(value, sort_keys=True, default=str)
+        name = f"{self.path.name or 'bag'}_{len(self._files)}.mcap"
+        while (self.path / name).exists():  # a stray file is never overwritten
+            name = f"{self.path.name or 'bag'}_{len(self._files)}_{time.time_ns()}.mcap"
+        self._name = name
+        self._file = open(self.path / name, "xb")  # noqa: SIM115 - closed in close()
+        self._sync = _BackgroundSync(self._file.fileno()) if self.fsync else None
+        # Chunks never close on size: every commit closes one (McapWriter.flush), so each chunk
+        # holds whole trajectories and a crashed file is complete up to its last chunk.
+        self._mcap = McapWriter(self._file, chunk_size=1 << 40, compression=CompressionType.ZSTD)
+        self._mcap.start(profile="ros2", library="gdpsr recording")
+        self._files.append(name)
+        self._file_counts.append({"path": name, "message_count": 0, "t_min": 2**63 - 1,
+                                  "t_max": 0})  # fmt: skip
+        self.register(action_topic, ACTION_TYPE, qos=_STEP_QOS_YAML)
+        self.register(observation_topic, OBSERVATION_TYPE, qos=_STEP_QOS_YAML)
+        self._metadata_time = -float("inf")
+        self._commit(metadata=True)  # the new file is in metadata.yaml before any message
+
+    def _init_fields(self, path: str | os.PathLike, fsync: bool) -> None:
+        """The state of a writer that has opened nothing yet."""
         self.path = Path(path)
-        self.action_topic = action_topic
-        self.observation_topic = observation_topic
         self.fsync = bool(fsync)
         self.repaired: list[str] = []
+        self._lock_fd: int | None = None
         self._topics: dict[str, tuple[str, int, str]] = {}  # topic -> (type, channel, qos)
         self._schemas: dict[str, tuple[int, Any]] = {}  # type -> (schema id, encoder)
         self._counts: dict[str, int] = {}  # messages per topic, whole bag
@@ -220,32 +289,14 @@ class BagWriter:
         self._file_counts: list[dict[str, Any]] = []
         self.n_trajectories = 0
         self._closed = False
-        if (self.path / "metadata.yaml").exists():
-            self._open_existing()
-        elif self.path.exists() and any(self.path.iterdir()):
-            raise BagError(f"{self.path} exists, is not empty and has no metadata.yaml")
-        self.path.mkdir(parents=True, exist_ok=True)
-        self._custom.update({"gdpsr.format": FORMAT, "gdpsr.version": VERSION})
-        for key, value in (info or {}).items():
-            self._custom[f"gdpsr.{key}"] = json.dumps(value, sort_keys=True, default=str)
-        name = f"{self.path.name or 'bag'}_{len(self._files)}.mcap"
-        while (self.path / name).exists():  # a stray file is never overwritten
-            name = f"{self.path.name or 'bag'}_{len(self._files)}_{time.time_ns()}.mcap"
-        self._name = name
-        self._file = open(self.path / name, "xb")  # noqa: SIM115 - closed in close()
-        self._sync = _BackgroundSync(self._file.fileno()) if self.fsync else None
-        self._mcap = McapWriter(self._file, chunk_size=1 << 40, compression=CompressionType.ZSTD)
-        self._mcap.start(profile="ros2", library="gdpsr recording")
-        self._files.append(name)
-        self._file_counts.append({"path": name, "message_count": 0, "t_min": 2**63 - 1,
-                                  "t_max": 0})  # fmt: skip
-        self.register(action_topic, ACTION_TYPE, qos=_STEP_QOS_YAML)
-        self.register(observation_topic, OBSERVATION_TYPE, qos=_STEP_QOS_YAML)
-        self._metadata_time = -float("inf")
-        self._commit(metadata=True)  # the new file is in metadata.yaml before any message
 
     # ---- opening -----------------------------------------------------------------------
     def _open_existing(self) -> None:
+        """Take up an existing bag: check it and complete the files of crashed recorders.
+
+        The same code serves :func:`recover_bag` (``scripts/bag recover``) and a resumed
+        agent's writer.
+        """
         meta, per_file, finished = _read_records(self.path)
         records = [r for recs in per_file for r in recs]
         trajectories, _, _, _ = _trajectories_from(records, self.path)
@@ -258,24 +309,33 @@ class BagWriter:
             if not done:
                 self._rewrite_complete(self.path / name, recs)
                 self.repaired.append(name)
+        self._stale_metadata = bool(self.repaired) or set(meta["finished"]) != set(meta["files"])
         self._files = list(meta["files"])
         self._finished = list(self._files)
         self._custom = {k: str(v) for k, v in meta["custom"].items()}
         self.n_trajectories = len(trajectories)
+        self._recovered_qos: dict[str, str] = {}
         for name, recs in zip(self._files, per_file, strict=True):
             fc = {"path": name, "message_count": len(recs), "t_min": 2**63 - 1, "t_max": 0}
             for r in recs:
                 self._counts[r.topic] = self._counts.get(r.topic, 0) + 1
                 self._types[r.topic] = r.schema_name
+                self._recovered_qos.setdefault(
+                    r.topic, r.channel_metadata.get("offered_qos_profiles", "")
+                )
                 fc["t_min"] = min(fc["t_min"], r.log_time)
                 fc["t_max"] = max(fc["t_max"], r.log_time)
             self._t_min, self._t_max = min(self._t_min, fc["t_min"]), max(self._t_max, fc["t_max"])
             self._file_counts.append(fc)
             self._committed[name] = (self.path / name).stat().st_size
 
-    @staticmethod
-    def _rewrite_complete(path: Path, records: Sequence[_Record]) -> None:
-        """Rewrite a crashed recorder's file with its complete records and a summary."""
+    def _rewrite_complete(self, path: Path, records: Sequence[_Record]) -> None:
+        """Rewrite a crashed recorder's file with its complete records and a summary.
+
+        The new file is written beside it, fsynced and read back (every record, CRC-checked)
+        before it replaces the original by a rename: a failure at any point leaves the
+        original as it was.
+        """
         from mcap.writer import CompressionType
         from mcap.writer import Writer as McapWriter
 
@@ -298,9 +358,17 @@ class BagWriter:
                                   r.sequence)  # fmt: skip
                 w.finish()
                 f.flush()
-                os.fsync(f.fileno())
+                if self.fsync:
+                    os.fsync(f.fileno())
+            copy, finished = _scan_file(Path(tmp), 0, must_be_finished=True)
+            if not finished or [(r.topic, r.log_time, r.data) for r in copy] != [
+                (r.topic, r.log_time, r.data) for r in records
+            ]:  # pragma: no cover - a failing disk or library
+                raise BagError(f"{path}: the completed copy does not read back; original kept")
             os.chmod(tmp, 0o644)
             os.replace(tmp, path)
+            if self.fsync:
+                _fsync_dir(path.parent)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
@@ -459,9 +527,118 @@ class BagWriter:
         self._file.close()
         self._finished.append(self._name)
         self._write_metadata()
+        self._unlock()
+
+    def _unlock(self) -> None:
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
 
     def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+# -------------------------------------------------------------------------------- recovery
+@dataclass
+class RecoveryReport:
+    """What :func:`recover_bag` found and did.
+
+    Attributes
+    ----------
+    path : Path
+        The bag folder.
+    repaired : list of str
+        Files of crashed recorders rewritten complete (or, with ``dry_run``, to rewrite).
+    n_trajectories : int
+        Complete trajectories in the bag, all kept.
+    n_messages : dict
+        Messages kept per topic (``metadata.yaml`` counts these after a recovery).
+    metadata_rewritten : bool
+        Whether ``metadata.yaml`` was rewritten (it lagged the files).
+    dry_run : bool
+        Whether nothing was written.
+
+    """
+
+    path: Path
+    repaired: list[str] = field(default_factory=list)
+    n_trajectories: int = 0
+    n_messages: dict[str, int] = field(default_factory=dict)
+    metadata_rewritten: bool = False
+    dry_run: bool = False
+
+    def __str__(self) -> str:
+        n = sum(self.n_messages.values())
+        if not self.repaired:
+            done = "metadata.yaml rewritten" if self.metadata_rewritten else "nothing to recover"
+            return f"{self.path}: complete, {done} ({self.n_trajectories} trajectories, {n} "\
+                "messages)"  # fmt: skip
+        verb = "would complete" if self.dry_run else "completed"
+        return (
+            f"{self.path}: {verb} {', '.join(self.repaired)}; {self.n_trajectories} "
+            f"trajectories, {n} messages kept"
+        )
+
+
+def recover_bag(
+    path: str | os.PathLike, *, dry_run: bool = False, fsync: bool = True
+) -> RecoveryReport:
+    """Rewrite the files a crashed (e.g. SIGKILLed) recorder left into complete MCAP files.
+
+    A recorder that dies leaves its file without MCAP summary and footer; readers that start
+    from the footer (``rosbags``' AnyReader, ``ros2 bag info``) refuse it. This keeps every
+    complete chunk of such a file (each holds committed trajectories, see
+    :mod:`gdpsr_agent.recording`), drops the partial chunk after them, and writes the file
+    again with a summary and a footer (a temporary file, fsynced and read back before it
+    replaces the original), then ``metadata.yaml`` with the counts of what the bag holds. A
+    resumed agent's :class:`BagWriter` runs the same code when it opens the bag.
+
+    Parameters
+    ----------
+    path : path-like
+        The bag folder (or its ``metadata.yaml``).
+    dry_run : bool
+        Only check and report; write nothing.
+    fsync : bool
+        fsync the rewritten files and the metadata.
+
+    Raises
+    ------
+    BagError
+        Not a gdpsr bag, a bag damaged inside what was committed (left untouched), or a bag
+        a running recorder is writing to.
+
+    """
+    bag = Path(path)
+    if bag.suffix == ".yaml":
+        bag = bag.parent
+    if not (bag / "metadata.yaml").is_file():
+        raise BagError(f"{bag} is not a bag: {bag / 'metadata.yaml'} is missing")
+    lock = _lock_bag(bag, exclusive=True)
+    try:
+        if dry_run:
+            meta, per_file, finished = _read_records(bag)
+            records = [r for recs in per_file for r in recs]
+            trajectories, _, _, counts = _trajectories_from(records, bag)
+            if len(trajectories) < meta["n_trajectories"]:
+                raise BagError(
+                    f"{bag}: {len(trajectories)} trajectories readable, "
+                    f"{meta['n_trajectories']} were committed; refusing it"
+                )
+            repaired = [n for n, done in zip(meta["files"], finished, strict=True) if not done]
+            return RecoveryReport(bag, repaired, len(trajectories), counts, dry_run=True)
+        w = BagWriter.__new__(BagWriter)
+        w._init_fields(bag, fsync)
+        w._open_existing()
+        # The recorded topics' QoS, as their channels in the files hold it.
+        w._topics = {t: (w._types[t], -1, q) for t, q in w._recovered_qos.items()}
+        if w._stale_metadata:  # e.g. a crash between a file's rewrite and this write
+            w._write_metadata()
+        return RecoveryReport(
+            bag, list(w.repaired), w.n_trajectories, dict(w._counts), w._stale_metadata
+        )
+    finally:
+        os.close(lock)

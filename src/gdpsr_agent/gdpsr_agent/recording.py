@@ -237,13 +237,15 @@ def _scan_file(path: Path, committed: int, must_be_finished: bool) -> tuple[list
     if not path.is_file():
         raise BagError(f"bag file missing: {path}")
     data = path.read_bytes()
-    if len(data) < committed:
-        raise BagError(
-            f"{path} is truncated: {len(data)} bytes, {committed} were committed; refusing it"
-        )
     if data[:8] != _MAGIC:
         raise BagError(f"{path} is not an MCAP file (bad magic)")
     finished = len(data) >= 16 and data[-8:] == _MAGIC
+    # A crashed recorder's file completed by a recovery (recorder.recover_bag) is smaller than
+    # its committed size until metadata.yaml is rewritten; it is read to its footer instead.
+    if len(data) < committed and (must_be_finished or not finished):
+        raise BagError(
+            f"{path} is truncated: {len(data)} bytes, {committed} were committed; refusing it"
+        )
     if must_be_finished and not finished:
         raise BagError(f"{path} was finished but has lost its footer (truncated); refusing it")
     schemas: dict[int, Schema] = {}

@@ -238,9 +238,17 @@ def test_bad_parameters_and_malformed_observations_are_refused(nodes, ros_contex
         assert res.successful
         pub = client.node.create_publisher(Observation, itf.OBSERVATION_TOPIC, itf.STEP_QOS)
         wait_for(lambda: pub.get_subscription_count() > 0, 20, "agent subscription")
+        # With the env's id (as a replay of this run would carry it): the contents are checked.
+        from gdpsr_msgs.srv import DescribeEnv
+
+        env_id = client.call(DescribeEnv, itf.DESCRIBE_SERVICE, DescribeEnv.Request()).env_id
         for _ in range(20):
-            pub.publish(Observation(episode_id=10**6, step=1, observation=3))
-            pub.publish(Observation(episode_id=1, step=999, observation=-4))
+            for m in (
+                Observation(episode_id=10**6, step=1, observation=3),
+                Observation(episode_id=1, step=999, observation=-4),
+            ):
+                m.header.frame_id = env_id
+                pub.publish(m)
             pub.publish(b"\x00\x01\x00\x00" + bytes(9))  # not an Observation (cut short)
         s = latest(
             box,

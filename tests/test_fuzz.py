@@ -46,6 +46,10 @@ class Fuzzer:
     observation for the very step awaited but out of range, and one with a NaN, +inf or -inf
     reward (rejected as such when they beat the env's answer, else as out of turn), and an
     action for the very step the env awaits but with an out-of-range index.
+
+    It forges the nodes' ids (the env's from env/describe in its observations, the agent's,
+    read from its actions, in its actions), as a replay of the same run would: the nodes'
+    checks of the contents are what rejects these (test_foreign covers the ids).
     """
 
     def __init__(self, client: RosClient) -> None:
@@ -61,13 +65,20 @@ class Fuzzer:
         self.to_env = 0
         self.mirroring = False
         self._bad_rewards = [math.nan, math.inf, -math.inf]
+        self.agent_id = ""
+        from gdpsr_msgs.srv import DescribeEnv
+
+        self.env_id = client.call(DescribeEnv, itf.DESCRIBE_SERVICE, DescribeEnv.Request()).env_id
         node.create_subscription(Action, itf.ACTION_TOPIC, self._mirror, itf.STEP_QOS)
+        wait_for(lambda: self.agent_id, 30, "an action of the agent (its id)")
         wait_for(lambda: self.obs_pub.get_subscription_count() >= 1, 30, "the agent")
         wait_for(lambda: self.act_pub.get_subscription_count() >= 1, 30, "the env")
         time.sleep(1.0)  # the nodes' readers match these writers too (else early losses)
 
     def _mirror(self, a) -> None:
         with self.lock:
+            if a.header.frame_id.startswith("agent-"):
+                self.agent_id = a.header.frame_id
             # Only the agent's actions (this node hears its own bad ones too), one in three.
             if (
                 not self.mirroring
@@ -104,19 +115,17 @@ class Fuzzer:
             self.to_env, self.to_agent = counted(env_box), counted(agent_box)
 
     def obs(self, episode, step, action, observation=0, reward=0.0) -> None:
-        self.obs_pub.publish(
-            self.Observation(
-                episode_id=episode,
-                step=step,
-                action=action,
-                observation=observation,
-                reward=reward,
-            )
+        m = self.Observation(
+            episode_id=episode, step=step, action=action, observation=observation, reward=reward
         )
+        m.header.frame_id = self.env_id
+        self.obs_pub.publish(m)
         self.to_agent += 1
 
     def act(self, episode, step, action) -> None:
-        self.act_pub.publish(self.Action(episode_id=episode, step=step, action=action))
+        m = self.Action(episode_id=episode, step=step, action=action)
+        m.header.frame_id = self.agent_id
+        self.act_pub.publish(m)
         self.to_env += 1
 
 
@@ -176,9 +185,10 @@ def test_both_nodes_survive_fuzz_and_a_flood_and_count_every_rejection(nodes, ro
         assert set(kinds(e)) <= ENV_KINDS and kinds(e)["unknown_episode"] >= 120
 
         # A flood: bursts of 20 messages as fast as this process sends them (thousands a second
-        # on a quiet machine), at both nodes, for 3 s and until each node was sent 3,000. What
-        # the nodes cannot take in time, DDS drops (keep-last 100 history): every message that
-        # reaches a node is counted, and none is taken for valid. (A count, not a rate: on a
+        # on a quiet machine), at both nodes, for 3 s and until each node was sent 3,000. The
+        # nodes' readers keep every sample (keep-all); what this keep-last-100 writer drops
+        # before the nodes acknowledge it never reaches them: every message that reaches a
+        # node is counted, and none is taken for valid. (A count, not a rate: on a
         # loaded machine the sender is slower, and the test must not fail for that.)
         sent_agent, sent_env = fz.to_agent, fz.to_env
         counted_agent, counted_env = sum(s.rejected_counts), sum(e.rejected_counts)

@@ -55,18 +55,19 @@ def _messages(case, frame_id: str = ""):
     return a, o
 
 
-def test_encoding_is_the_bags_cdr_and_rclpy_reads_it():
+@pytest.mark.parametrize("frame_id", ["", "a", "ab", "abc", "env-0123456789ab", "é"])
+def test_encoding_is_the_bags_cdr_and_rclpy_reads_it(frame_id):
     from rclpy.serialization import deserialize_message
 
     from gdpsr_msgs.msg import Action, Observation
 
     enc = _encoders()
-    for case in _cases():
+    for case in _cases(200 if not frame_id else 40):
         episode, step, action, observation, reward, terminal, truncated, stamp = case
-        a, o = _messages(case)
-        data_a = wire.encode_action(episode, step, action, stamp)
+        a, o = _messages(case, frame_id)
+        data_a = wire.encode_action(episode, step, action, stamp, frame_id)
         data_o = wire.encode_observation(
-            episode, step, action, observation, reward, terminal, truncated, stamp
+            episode, step, action, observation, reward, terminal, truncated, stamp, frame_id
         )
         assert data_a == enc[ACTION](a)  # byte for byte, padding zeroed
         assert data_o == enc[OBSERVATION](o)

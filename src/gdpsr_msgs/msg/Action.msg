@@ -5,7 +5,8 @@
 # index below the environment's action count (see DescribeEnv); anything else is rejected,
 # logged and counted, and changes nothing.
 
-# stamp: when the action was chosen; frame_id is unused (empty).
+# stamp: when the action was chosen; frame_id: the id of the agent that sent it (an env
+# serves one agent at a time, see DescribeEnv.agent_id).
 std_msgs/Header header
 
 # Episode this action belongs to. Episode ids start at 1 and grow by one per episode.

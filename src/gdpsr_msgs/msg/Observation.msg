@@ -11,7 +11,8 @@ uint8 WALL_EAST = 2
 uint8 WALL_SOUTH = 4
 uint8 WALL_WEST = 8
 
-# stamp: simulation time of the step; frame_id is unused (empty).
+# stamp: simulation time of the step; frame_id: the id of the env node that sent it
+# (DescribeEnv.env_id; agents take observations with their env's id only).
 std_msgs/Header header
 
 # Episode the answered action belonged to.

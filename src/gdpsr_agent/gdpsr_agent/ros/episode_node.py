@@ -7,10 +7,19 @@ counts observations that are out of turn or malformed, and when an observation d
 within ``step_timeout`` it drops the partial episode and waits for the environment to answer
 ``env/describe`` again (e.g. after a restart). Subclasses create the session and react to
 completed trajectories and evaluations.
+
+Foreign publishers. ``env/describe`` gives the env's id, which the env puts in the
+``header.frame_id`` of each of its observations; an observation with any other id (a second
+simulator, a bag replay, junk on the topic) is counted as ``foreign_publisher`` and touches
+nothing. The node's own id goes in its actions and its describe/reset requests: an env serves
+one agent at a time, and an agent told that its env serves another one waits (logged).
+The observation reader keeps every sample (KEEP_ALL, see ``interface.STEP_READER_QOS``), so a
+flood cannot push the env's observation out of its history before it is taken.
 """
 
 from __future__ import annotations
 
+import secrets
 import threading
 import time
 from typing import Any
@@ -22,6 +31,7 @@ from gdpsr_agent.session import AgentSession, Decision, Observed
 from gdpsr_env.ros import interface as itf
 from gdpsr_env.ros import wire
 from gdpsr_env.ros.dedicated import DedicatedSubscription
+from gdpsr_env.ros.throttle import Throttle
 from gdpsr_msgs.msg import Action, FilterState, Observation
 from gdpsr_msgs.srv import DescribeEnv, Reset
 
@@ -30,6 +40,8 @@ WAIT_LOG_PERIOD = 5.0
 #: Seconds to wait for an answer of env/describe or env/reset before asking again (a server
 #: killed with SIGKILL can still look ready for a while: the request would wait forever).
 CALL_TIMEOUT = 2.0
+#: Seconds between two env/describe calls while the env serves another agent.
+BUSY_RETRY = 1.0
 
 
 class EpisodeNode(Node):
@@ -54,6 +66,10 @@ class EpisodeNode(Node):
         self._sent_at = 0.0
         self._called_at = 0.0
         self._last_wait_log = 0.0
+        self.agent_id = f"agent-{secrets.token_hex(6)}"  # this node's id, see the docstring
+        self.env_id: str | None = None  # the env's, from env/describe
+        self._retry_at = 0.0
+        self._warn = Throttle(5.0)  # rejected observations: one line per kind per 5 s
 
         self._action_pub = self.create_publisher(
             Action, itf.ACTION_TOPIC, itf.STEP_QOS, event_callbacks=itf.PUBLISHER_EVENTS
@@ -70,7 +86,7 @@ class EpisodeNode(Node):
             self,
             Observation,
             itf.OBSERVATION_TOPIC,
-            itf.STEP_QOS,
+            itf.STEP_READER_QOS,
             self._on_observation,
             event_callbacks=itf.SUBSCRIPTION_EVENTS,
             raw=True,  # CDR bytes, unpacked by gdpsr_env.ros.wire (no message objects per step)
@@ -146,6 +162,8 @@ class EpisodeNode(Node):
             if now - self._called_at > CALL_TIMEOUT:
                 self._abandon_calls()
             return
+        if now < self._retry_at:
+            return
         if not self._describe.service_is_ready():
             if now - self._last_wait_log > WAIT_LOG_PERIOD:
                 self._last_wait_log = now
@@ -155,7 +173,9 @@ class EpisodeNode(Node):
                 )
             return
         self._called_at = now
-        self._describe_future = self._describe.call_async(DescribeEnv.Request())
+        self._describe_future = self._describe.call_async(
+            DescribeEnv.Request(agent_id=self.agent_id)
+        )
         self._describe_future.add_done_callback(self._on_described)
 
     def _abandon_calls(self) -> None:
@@ -183,7 +203,16 @@ class EpisodeNode(Node):
             return
         if d is None:
             return
+        if d.agent_id and d.agent_id != self.agent_id:
+            self._retry_at = time.monotonic() + BUSY_RETRY
+            self.get_logger().warning(
+                f"the environment serves another agent ({d.agent_id!r}; this one is "
+                f"{self.agent_id!r}): waiting until it stops (one agent per env)",
+                throttle_duration_sec=WAIT_LOG_PERIOD,
+            )
+            return
         with self._lock:
+            self.env_id = d.env_id
             if self.session is None:
                 self.env_world = d.world
                 self.get_logger().info(
@@ -207,7 +236,7 @@ class EpisodeNode(Node):
             self.env_world = d.world
             if d.next_step != 1:  # joined mid-episode: start a fresh one
                 self._called_at = time.monotonic()
-                self._reset_future = self._reset.call_async(Reset.Request())
+                self._reset_future = self._reset.call_async(Reset.Request(agent_id=self.agent_id))
                 self._reset_future.add_done_callback(self._on_reset)
                 return
             self._connect(int(d.episode_id))
@@ -222,6 +251,12 @@ class EpisodeNode(Node):
             self.get_logger().warning(f"{itf.RESET_SERVICE} failed: {exc}")
             return
         if r is None:
+            return
+        if not r.success:  # e.g. another agent took the env meanwhile: ask again later
+            self._retry_at = time.monotonic() + BUSY_RETRY
+            self.get_logger().warning(
+                f"{itf.RESET_SERVICE} refused: {r.message}", throttle_duration_sec=WAIT_LOG_PERIOD
+            )
             return
         with self._lock:
             self._connect(int(r.episode_id))
@@ -253,7 +288,7 @@ class EpisodeNode(Node):
 
     def _send(self, d: Decision) -> None:
         now = self.get_clock().now()
-        data = wire.encode_action(d.episode_id, d.step, d.action, now.nanoseconds)
+        data = wire.encode_action(d.episode_id, d.step, d.action, now.nanoseconds, self.agent_id)
         self._sent_at = time.monotonic()
         self._action_pub.publish(data)
         self.on_sent(d, data, now.nanoseconds)
@@ -275,18 +310,30 @@ class EpisodeNode(Node):
         stamp_ns = self.get_clock().now().nanoseconds  # when it was taken (the bag's log time)
         with self._lock:
             s = self.session
-            if s is None or not self._connected or self.halted:
+            if s is None or self.halted:
                 return  # not acting: nothing is awaited
             try:
                 msg = wire.decode_observation(data)
             except ValueError as exc:
                 s.rejected["malformed"] += 1
-                self.get_logger().warning(
-                    f"rejected observation (malformed): {exc} [{s.rejected['malformed']} so far]",
-                    throttle_duration_sec=5.0,
-                )
+                if self._warn.due("malformed"):
+                    self.get_logger().warning(
+                        f"rejected observation (malformed): {exc} "
+                        f"[{s.rejected['malformed']} so far]"
+                    )
                 self.on_rejected("malformed")
                 return
+            if msg.frame_id != self.env_id:
+                s.rejected["foreign_publisher"] += 1
+                if self._warn.due("foreign_publisher"):
+                    self.get_logger().warning(
+                        f"rejected observation (foreign_publisher): from {msg.frame_id!r}, not "
+                        f"the env's {self.env_id!r} [{s.rejected['foreign_publisher']} so far]"
+                    )
+                self.on_rejected("foreign_publisher")
+                return
+            if not self._connected:
+                return  # the env's, but nothing is awaited (re-syncing)
             result = s.observe(
                 int(msg.episode_id),
                 int(msg.step),
@@ -297,11 +344,11 @@ class EpisodeNode(Node):
                 bool(msg.truncated),
             )
             if result.rejected:
-                self.get_logger().warning(
-                    f"rejected observation ({result.rejected}): episode {msg.episode_id} step "
-                    f"{msg.step} [{s.rejected[result.rejected]} so far]",
-                    throttle_duration_sec=5.0,
-                )
+                if self._warn.due(result.rejected):
+                    self.get_logger().warning(
+                        f"rejected observation ({result.rejected}): episode {msg.episode_id} "
+                        f"step {msg.step} [{s.rejected[result.rejected]} so far]"
+                    )
                 self.on_rejected(result.rejected)
                 return
             if (

@@ -6,6 +6,14 @@ episode. Serves ``env/describe`` and ``env/reset`` and publishes ``env/status`` 
 Malformed or out-of-turn actions change nothing: they are logged (rate-limited, once per kind)
 and counted by kind in the status.
 
+One agent per env. Every Observation carries the env's id (``env_id``, random per process) in
+``header.frame_id``, and every agent puts its own in its Actions; ``env/describe`` tells both
+ids. The env serves the agent whose valid action (or ``env/reset``) it took last, as long as
+that agent was heard from within :data:`AGENT_LEASE` seconds: meanwhile another agent's actions
+and resets are refused and counted as ``foreign_agent`` (each new agent id is named once in a
+warning), so a second agent, or a stray publisher, cannot steal or abandon the first agent's
+episode. An agent that falls silent longer (stopped, killed) lets the next one take over.
+
 With ``visualize:=true`` (gridworlds only) it also publishes the standard visual topics of
 :mod:`gdpsr_env.ros.visuals` in frame ``map``: ``env/map`` (latched OccupancyGrid),
 ``env/markers`` (latched start/goal MarkerArray, republished when the goal or world changes) and
@@ -17,7 +25,9 @@ Run: ``scripts/run gdpsr_env env_node --ros-args -p world:=gw25 -p seed:=1``
 
 from __future__ import annotations
 
+import secrets
 import threading
+import time
 from collections import Counter
 from typing import Any
 
@@ -32,6 +42,7 @@ from gdpsr_env.ros import interface as itf
 from gdpsr_env.ros import visuals, wire
 from gdpsr_env.ros.dedicated import DedicatedSubscription
 from gdpsr_env.ros.params import ParamSpec, declare_validated, in_range, run_node
+from gdpsr_env.ros.throttle import Throttle
 from gdpsr_env.worlds import load_world, world_path
 from gdpsr_msgs.msg import Action, EnvStatus, Observation
 from gdpsr_msgs.srv import DescribeEnv, Reset
@@ -44,6 +55,11 @@ STATUS_MIN_INTERVAL = 0.2
 MAP_SUFFIXES = (".map", ".txt")
 #: Seconds between two warnings of the same rejection kind.
 WARN_THROTTLE = 5.0
+#: Seconds the env keeps serving an agent after its last accepted action or reset (the agent's
+#: default step_timeout: an agent that waits longer has given the env up itself).
+AGENT_LEASE = 5.0
+#: Foreign agent ids named in a warning of their own (junk with random ids is not).
+MAX_NAMED_AGENTS = 100
 
 
 def _check_goal(value: Any) -> str | None:
@@ -115,6 +131,11 @@ class EnvNode(Node):
         self._succeeded = 0
         self._executed = 0
         self._rejected: Counter[str] = Counter()
+        self.env_id = f"env-{secrets.token_hex(6)}"
+        self._agent: str | None = None  # the agent served, see AGENT_LEASE
+        self._agent_seen = -float("inf")
+        self._named_agents: set[str] = set()
+        self._warn = Throttle(WARN_THROTTLE)
         self._status_dirty = True
         self._last_status = 0.0
 
@@ -130,7 +151,7 @@ class EnvNode(Node):
             self,
             Action,
             itf.ACTION_TOPIC,
-            itf.STEP_QOS,
+            itf.STEP_READER_QOS,
             self._on_action,
             event_callbacks=itf.SUBSCRIPTION_EVENTS,
             raw=True,  # CDR bytes, unpacked by gdpsr_env.ros.wire (no message objects per step)
@@ -146,7 +167,8 @@ class EnvNode(Node):
         self.get_logger().info(
             f"serving world {self._settings['world']!r}: {self._pomdp.n_states} states, "
             f"{self._pomdp.n_actions} actions, {self._pomdp.n_observations} observations, "
-            f"max_steps {self._pomdp.max_steps}; episode 1 waiting for its first action"
+            f"max_steps {self._pomdp.max_steps}; env id {self.env_id}; episode 1 waiting for "
+            "its first action"
         )
         self._actions.start()
 
@@ -199,12 +221,49 @@ class EnvNode(Node):
 
     # ---- traffic ---------------------------------------------------------------------------
     def _reject(self, kind: str, detail: str) -> None:
+        """Count a rejected action (``detail`` is only formatted into a due warning)."""
         self._rejected[kind] += 1
         self._status_dirty = True
-        self.get_logger().warning(
-            f"rejected action ({kind}): {detail} [{self._rejected[kind]} so far]",
-            throttle_duration_sec=WARN_THROTTLE,
-        )
+        if self._warn.due(kind):
+            self.get_logger().warning(
+                f"rejected action ({kind}): {detail} [{self._rejected[kind]} so far]"
+            )
+
+    # ---- the agent served ----------------------------------------------------------------
+    def _serving(self, now: float) -> str | None:
+        """The agent served now: None when none was heard from within AGENT_LEASE seconds."""
+        if self._agent is not None and now - self._agent_seen <= AGENT_LEASE:
+            return self._agent
+        return None
+
+    def _other_agent(self, agent_id: str, now: float) -> str | None:
+        """The agent served, if it is not ``agent_id`` (call under the lock)."""
+        serving = self._serving(now)
+        return serving if serving is not None and serving != agent_id else None
+
+    def _take_agent(self, agent_id: str, now: float) -> None:
+        if agent_id != self._agent:
+            before = (
+                f" (agent {self._agent!r} silent for {now - self._agent_seen:.1f} s)"
+                if self._agent is not None
+                else ""
+            )
+            self.get_logger().info(f"serving agent {agent_id!r}{before}")
+            self._agent = agent_id
+        self._agent_seen = now
+
+    def _refuse_agent(self, agent_id: str, serving: str, what: str) -> None:
+        self._rejected["foreign_agent"] += 1
+        self._status_dirty = True
+        new = agent_id not in self._named_agents and len(self._named_agents) < MAX_NAMED_AGENTS
+        if new:
+            self._named_agents.add(agent_id)
+        if new or self._warn.due("foreign_agent"):
+            self.get_logger().warning(
+                f"refused {what} of agent {agent_id!r}: this env serves agent {serving!r} (one "
+                f"agent per env; another may take over once it has been silent for "
+                f"{AGENT_LEASE} s) [{self._rejected['foreign_agent']} foreign_agent so far]"
+            )
 
     def _on_action(self, data: bytes) -> None:
         try:
@@ -213,7 +272,12 @@ class EnvNode(Node):
             with self._lock:
                 self._reject("malformed", str(exc))
             return
+        now = time.monotonic()
         with self._lock:
+            serving = self._other_agent(msg.frame_id, now)
+            if serving is not None:
+                self._refuse_agent(msg.frame_id, serving, f"an action (episode {msg.episode_id})")
+                return
             if msg.episode_id != self._episode_id:
                 self._reject(
                     "unknown_episode", f"episode {msg.episode_id}, current {self._episode_id}"
@@ -227,14 +291,15 @@ class EnvNode(Node):
                     "out_of_range", f"action {msg.action} not in [0, {self._sim.pomdp.n_actions})"
                 )
                 return
+            self._take_agent(msg.frame_id, now)
             obs, reward, terminal, truncated = self._sim.step(int(msg.action))
             step_grid, true_state = self._episode_grid, self._sim.state
             self._step += 1
             self._executed += 1
-            now = self.get_clock().now()
+            stamp = self.get_clock().now()
             out = wire.encode_observation(
                 self._episode_id, self._step, msg.action, int(obs), float(reward),
-                bool(terminal), bool(truncated), now.nanoseconds,
+                bool(terminal), bool(truncated), stamp.nanoseconds, self.env_id,
             )  # fmt: skip
             if terminal or truncated:
                 self._completed += 1
@@ -244,7 +309,7 @@ class EnvNode(Node):
             restarted = terminal or truncated
         self._obs_pub.publish(out)
         if self._visual_pubs is not None:
-            self._publish_visuals(step_grid, true_state, now.to_msg(), restarted)
+            self._publish_visuals(step_grid, true_state, stamp.to_msg(), restarted)
 
     def _start_episode(self) -> None:
         self._sim.reset()
@@ -308,7 +373,13 @@ class EnvNode(Node):
             pose_pub.publish(visuals.cell_pose(grid, int(start_state), now))
 
     def _on_describe(self, request: DescribeEnv.Request, response: DescribeEnv.Response):
+        now = time.monotonic()
         with self._lock:
+            response.env_id = self.env_id
+            serving = self._serving(now)
+            response.agent_id = serving or ""
+            if request.agent_id and serving is not None and serving != request.agent_id:
+                self._refuse_agent(request.agent_id, serving, "joining")
             p = self._sim.pomdp
             response.world = str(self._settings["world"])
             response.n_actions = p.n_actions
@@ -322,7 +393,20 @@ class EnvNode(Node):
         return response
 
     def _on_reset(self, request: Reset.Request, response: Reset.Response):
+        now = time.monotonic()
         with self._lock:
+            serving = self._other_agent(request.agent_id, now)
+            if serving is not None:
+                self._refuse_agent(request.agent_id or "(anonymous)", serving, "env/reset")
+                response.success = False
+                response.episode_id = self._episode_id
+                response.message = (
+                    f"refused: this env serves agent {serving!r}; episode {self._episode_id} "
+                    "goes on"
+                )
+                return response
+            if request.agent_id:
+                self._take_agent(request.agent_id, now)
             abandoned = self._episode_id
             self._start_episode()
             response.success = True

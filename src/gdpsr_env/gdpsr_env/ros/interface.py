@@ -33,6 +33,17 @@ STEP_QOS = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 
+#: The readers of the exchange (the env's actions, the agent's observations): every sample is
+#: kept until taken (bounded by the middleware's resource limits, beyond which a reliable
+#: writer waits and resends), so a flood from a foreign publisher delays the peer's message but
+#: cannot push it out of a keep-last history. History is not part of QoS matching: any
+#: STEP_QOS writer matches.
+STEP_READER_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
 #: Latched state (policy, status): the last value reaches late subscribers.
 LATCHED_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,

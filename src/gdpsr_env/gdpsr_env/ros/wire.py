@@ -12,6 +12,7 @@ encapsulation (a big-endian peer) is decoded by rclpy's own deserializer.
 
 from __future__ import annotations
 
+import functools
 import struct
 from typing import NamedTuple
 
@@ -68,14 +69,33 @@ def _stamp(stamp_ns: int) -> tuple[int, int]:
     return sec, nanosec
 
 
-def encode_action(episode_id: int, step: int, action: int, stamp_ns: int) -> bytes:
-    """CDR bytes of an ``Action`` stamped ``stamp_ns`` (nanoseconds), with an empty frame_id.
+@functools.lru_cache(maxsize=64)
+def _layouts(frame_id: str) -> tuple[bytes, struct.Struct, struct.Struct]:
+    """The NUL-terminated ``frame_id`` and the Action and Observation layouts around it."""
+    raw = frame_id.encode("utf-8") + b"\0"
+    n = len(raw)
+    pad = -(12 + n) % 4  # the fields after the string are 4-aligned
+    tail = -(12 + n + pad + 16) % 8  # float64 alignment of the reward
+    action = struct.Struct(f"<4siII{n}s{pad}xIIi")
+    observation = struct.Struct(f"<4siII{n}s{pad}xIIii{tail}xdBB")
+    return raw, action, observation
 
+
+def encode_action(
+    episode_id: int, step: int, action: int, stamp_ns: int, frame_id: str = ""
+) -> bytes:
+    """CDR bytes of an ``Action`` stamped ``stamp_ns`` (nanoseconds).
+
+    ``frame_id``: the sender's id (the agent nodes put theirs there, see
+    ``gdpsr_agent.ros.episode_node``); empty by default.
     Raises ValueError when a field does not fit its type (uint32 ids, int32 action).
     """
     sec, nanosec = _stamp(stamp_ns)
     try:
-        return _ACTION.pack(CDR_LE, sec, nanosec, 1, episode_id, step, action)
+        if not frame_id:
+            return _ACTION.pack(CDR_LE, sec, nanosec, 1, episode_id, step, action)
+        raw, layout, _ = _layouts(frame_id)
+        return layout.pack(CDR_LE, sec, nanosec, len(raw), raw, episode_id, step, action)
     except struct.error as exc:
         raise ValueError(f"Action field out of range: {exc}") from exc
 
@@ -89,13 +109,23 @@ def encode_observation(
     terminal: bool,
     truncated: bool,
     stamp_ns: int,
+    frame_id: str = "",
 ) -> bytes:
-    """CDR bytes of an ``Observation`` stamped ``stamp_ns``, with an empty frame_id."""
+    """CDR bytes of an ``Observation`` stamped ``stamp_ns``.
+
+    ``frame_id``: the sender's id (the env node puts its own there); empty by default.
+    """
     sec, nanosec = _stamp(stamp_ns)
     try:
-        return _OBSERVATION.pack(
-            CDR_LE, sec, nanosec, 1, episode_id, step, action, observation, float(reward),
-            bool(terminal), bool(truncated),
+        if not frame_id:
+            return _OBSERVATION.pack(
+                CDR_LE, sec, nanosec, 1, episode_id, step, action, observation, float(reward),
+                bool(terminal), bool(truncated),
+            )  # fmt: skip
+        raw, _, layout = _layouts(frame_id)
+        return layout.pack(
+            CDR_LE, sec, nanosec, len(raw), raw, episode_id, step, action, observation,
+            float(reward), bool(terminal), bool(truncated),
         )  # fmt: skip
     except struct.error as exc:
         raise ValueError(f"Observation field out of range: {exc}") from exc

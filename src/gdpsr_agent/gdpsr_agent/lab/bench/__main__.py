@@ -17,6 +17,8 @@ Prints every number and writes ``BENCHMARKS.md``. Sections (``--only`` picks som
 - ``memory``: peak memory of a plan against the number of stored trajectories (100 -> 2000);
 - ``memory_oneshot``: the same when every trajectory enters the model in one relearn;
 - ``peer``: our learner on PSRToolbox's gridworld next to PSRToolbox's own numbers;
+- ``junk``: env <-> agent steps per second with and without a foreign node flooding the
+  lockstep topics with junk, the episodes dropped and the junk both nodes counted;
 - ``profile`` (only with ``--profile``): pyinstrument of one adaptive run.
 """
 
@@ -33,6 +35,7 @@ from gdpsr_agent.lab.bench.brand import bench_brand
 from gdpsr_agent.lab.bench.common import machine_probe, now, say
 from gdpsr_agent.lab.bench.fig2 import bench_fig2
 from gdpsr_agent.lab.bench.fqi import bench_fqi
+from gdpsr_agent.lab.bench.junk import bench_junk
 from gdpsr_agent.lab.bench.memory import bench_memory, bench_memory_oneshot
 from gdpsr_agent.lab.bench.peer import bench_peer
 from gdpsr_agent.lab.bench.profile import bench_profile, split_run
@@ -50,6 +53,7 @@ SECTIONS = {
     "memory": bench_memory,
     "memory_oneshot": bench_memory_oneshot,
     "peer": bench_peer,
+    "junk": bench_junk,
 }
 
 
@@ -165,6 +169,12 @@ def parse_args(argv):
     p.add_argument("--memory-sizes", type=int, nargs="+", default=[100, 500, 1000, 2000])
     p.add_argument("--memory-oneshot-sizes", type=int, nargs="+", default=[100, 500, 1000])
     p.add_argument("--peer-runs", type=int, default=5)
+    p.add_argument(
+        "--junk-messages",
+        type=int,
+        default=20_000,
+        help="junk observations (and as many junk actions) of the junk section",
+    )
     p.add_argument("--split-budget", type=int, default=300)
     p.add_argument("--profile", action="store_true", help="also run pyinstrument")
     p.add_argument("--profile-budget", type=int, default=200)

@@ -6,7 +6,7 @@ import os
 import platform
 from pathlib import Path
 
-from gdpsr_agent.lab.bench import brand, fig2, fqi, memory, peer, profile, ros
+from gdpsr_agent.lab.bench import brand, fig2, fqi, junk, memory, peer, profile, ros
 from gdpsr_agent.lab.bench.common import now
 
 
@@ -30,7 +30,7 @@ def _load_text(load: dict | None) -> str:
 #: The sections with rows in the summary table, in the table's order.
 SUMMARY = (fqi, brand, ros, fig2)
 #: Every section's report, in the order BENCHMARKS.md gives them.
-REPORTS = (profile, fqi, brand, ros, fig2, memory, peer)
+REPORTS = (profile, fqi, brand, ros, fig2, memory, peer, junk)
 
 
 def header(res: dict) -> str:

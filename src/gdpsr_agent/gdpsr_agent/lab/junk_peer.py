@@ -1,12 +1,13 @@
-"""A foreign publisher for the reliability tests: junk on the lockstep topics, at full speed.
+"""A foreign publisher: junk on the lockstep topics, at full speed (tests, ``scripts/bench``).
 
-Usage: ``python junk_peer.py N [--seed S]``. Waits until the env's action reader and the
-agent's observation reader are matched, then publishes N junk ``Observation``s on
+Usage: ``python -m gdpsr_agent.lab.junk_peer N [--seed S]``. Waits until the env's action
+reader and the agent's observation reader are matched, then publishes N junk ``Observation``s on
 ``observation`` and N junk ``Action``s on ``action`` (interleaved, as fast as it can): random
 episode ids and steps (some the current ones), NaN/inf/huge rewards, out-of-range codes, and
 sender ids (``header.frame_id``) that are random, empty, or look like a gdpsr node's. Its
 writers keep every sample (reliable, keep-all) so that none is lost on this side. Prints one
-JSON line ``{"observations": n, "actions": n, "full_waits": n, "seconds": t}`` and exits
+JSON line ``{"observations": n, "actions": n, "full_waits": n, "seconds": t, "start": t0}``
+(``start``: wall-clock time, seconds since the epoch, of the first junk message) and exits
 (``full_waits``: publishes retried because the writer's history was full, i.e. the readers
 lagged: the rate is the most DDS and the nodes take).
 """
@@ -35,7 +36,8 @@ JUNK_QOS = QoSProfile(
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser()
+    """Entry point (see the module docstring)."""
+    parser = argparse.ArgumentParser(prog="python -m gdpsr_agent.lab.junk_peer")
     parser.add_argument("n", type=int)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
@@ -63,7 +65,7 @@ def main() -> None:
                 waits += 1
                 time.sleep(0.001)
 
-    t0 = time.monotonic()
+    t0, start = time.monotonic(), time.time()
     for i in range(args.n):
         fid = ids[i % len(ids)] if i % 3 else f"junk-{rng.getrandbits(32):08x}"
         episode, step = rng.randrange(0, 50), rng.randrange(0, 12)
@@ -80,7 +82,7 @@ def main() -> None:
     for pub in (obs_pub, act_pub):
         pub.wait_for_all_acked(Duration(seconds=60))
     print(json.dumps({"observations": sent_obs, "actions": sent_act, "full_waits": waits,
-                      "seconds": seconds}), flush=True)  # fmt: skip
+                      "seconds": seconds, "start": start}), flush=True)  # fmt: skip
     node.destroy_node()
     rclpy.try_shutdown()
 

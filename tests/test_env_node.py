@@ -83,6 +83,24 @@ def test_env_node_serves_episodes_goal_changes_and_rejections(nodes, ros_context
         bad = set_parameters(client, "gdpsr_env", seed=5)
         assert not bad[0].successful
         assert env.step(5, 2, N).step == 2
+        # A world of another size (tiger: 3 actions, 2 observations) is refused whole: no
+        # setting of it applies (it used to overwrite the settings, then fail).
+        from rcl_interfaces.srv import SetParametersAtomically
+        from rclpy.parameter import Parameter
+
+        values = {"world": "tiger", "goal": [-1, -1], "max_steps": 5}
+        request = SetParametersAtomically.Request(
+            parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        )
+        bad = client.call(
+            SetParametersAtomically, "gdpsr_env/set_parameters_atomically", request
+        ).result
+        assert not bad.successful and "3 actions and 2 observations" in bad.reason
+        d = client.call(DescribeEnv, "env/describe", DescribeEnv.Request())
+        assert (d.world, d.n_actions, d.n_observations, d.max_steps) == ("gw25", 4, 16, 11)
+        st = env.status(lambda s: s.step == 2)
+        assert (st.world, st.goal_row, st.goal_col) == ("gw25", 1, 3)
+        assert env.step(5, 3, N).step == 3
     finally:
         client.close()
     assert proc.poll() is None, nodes.log_of(proc)

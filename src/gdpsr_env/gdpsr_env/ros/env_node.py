@@ -209,9 +209,18 @@ class EnvNode(Node):
         except (ValueError, OSError) as exc:
             return f"refused: {exc}"
         with self._lock:
+            cur = self._sim.pomdp
+            if (pomdp.n_actions, pomdp.n_observations) != (cur.n_actions, cur.n_observations):
+                # An agent learns a model of one size (and halts when the env changes size):
+                # refused whole, before anything is applied.
+                return (
+                    f"refused: {settings['world']!r} has {pomdp.n_actions} actions and "
+                    f"{pomdp.n_observations} observations, this env serves {cur.n_actions} and "
+                    f"{cur.n_observations}; start a new env node for another size"
+                )
+            self._sim.set_pomdp(pomdp)  # the only step that can fail: before any assignment
             self._settings = settings
             self._pomdp, self._grid = pomdp, grid
-            self._sim.set_pomdp(pomdp)
             self._status_dirty = True
         self.get_logger().info(
             f"world settings changed ({', '.join(f'{k}={v}' for k, v in changes.items())}); "

@@ -13,8 +13,11 @@ that makes the chunk survive a power loss too runs in a background thread (it wa
 cost of recording, paid before the agent's next action); ``metadata.yaml`` is only written
 after everything it counts is fsynced, so a power loss costs the trajectories whose sync was in
 flight (typically none or one) and never makes the bag look truncated. The file of a
-recorder that crashed has no MCAP summary or footer; the next :class:`BagWriter` on the bag
-checks it and rewrites it complete (temporary file + rename) before adding its own file.
+recorder that crashed has no MCAP summary or footer (readers that start from the footer, such
+as ``rosbags``, refuse it); the next :class:`BagWriter` on the bag checks it and rewrites it
+complete (temporary file + rename) before adding its own file, and
+:func:`gdpsr_agent.recorder.recover_bag` (``scripts/bag recover DIR``) does the same without
+adding one.
 ``metadata.yaml`` (replaced atomically: temporary file + rename) records the counts and how
 many bytes of each file were committed; it is rewritten when a writer opens and closes and,
 while recording, at most every :data:`gdpsr_agent.recorder.METADATA_INTERVAL` seconds

@@ -419,7 +419,7 @@ def test_a_sigkilled_recording_is_recovered_for_rosbags(tmp_path):
     assert counts["/note"] == len(notes)
     qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
            for t in info["topics_with_message_count"]}  # fmt: skip
-    assert "reliable" in qos["/observation"]
+    assert "reliable" in str(qos["/observation"])
     after = read_bag(bag)
     assert after.unfinished == [] and len(after.trajectories) == len(before.trajectories)
     assert all(same(a, b) for a, b in zip(after.trajectories, before.trajectories, strict=True))

@@ -12,7 +12,7 @@ import os
 import tempfile
 import threading
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,20 +20,24 @@ from typing import Any
 import yaml
 
 from gdpsr_agent.recording import (
-    _STEP_QOS_YAML,
     ACTION_TOPIC,
     ACTION_TYPE,
     FORMAT,
     OBSERVATION_TOPIC,
     OBSERVATION_TYPE,
     ROSBAG2_VERSION,
+    STEP_QOS,
     VERSION,
     BagError,
+    QosDict,
     _read_records,
     _Record,
     _scan_file,
     _trajectories_from,
+    dump_qos_profiles,
     message_definition,
+    parse_qos_profiles,
+    type_hash,
 )
 from gdpsr_agent.trajectory import Trajectory
 
@@ -159,6 +163,13 @@ def _lock_bag(path: Path, exclusive: bool) -> int:
     return fd
 
 
+class _MetadataDumper(getattr(yaml, "CSafeDumper", yaml.SafeDumper)):  # type: ignore[misc]
+    """Safe YAML without anchors: topics sharing a QoS profile each get it written out."""
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
+
+
 # --------------------------------------------------------------------------------- writing
 def _stamp(t_ns: int) -> dict[str, int]:
     return {"sec": int(t_ns // 1_000_000_000), "nanosec": int(t_ns % 1_000_000_000)}
@@ -207,6 +218,13 @@ class BagWriter:
         Keys already in the bag keep their first value unless given again.
     action_topic, observation_topic : str
         Recorded topic names (fully qualified, as rosbag2 names them).
+    qos : mapping, optional
+        The QoS profiles offered on each topic this writer may record (full name -> list of
+        :func:`~gdpsr_agent.recording.qos_profile` dicts), written to ``metadata.yaml`` and
+        the MCAP channels as rosbag2 writes them (so ``ros2 bag play`` replays latched topics
+        transient local). The action and observation topics default to
+        :data:`~gdpsr_agent.recording.STEP_QOS`; a topic in neither keeps what the bag
+        already records for it, else none (``[]``).
     fsync : bool
         fsync the file after every trajectory (in a background thread) and ``metadata.yaml``
         whenever it is rewritten (power-loss safety too).
@@ -228,10 +246,9 @@ class BagWriter:
         action_topic: str = ACTION_TOPIC,
         observation_topic: str = OBSERVATION_TOPIC,
         fsync: bool = True,
+        qos: Mapping[str, Sequence[QosDict]] | None = None,
     ) -> None:
-        self._init_fields(path, fsync)
-        self.action_topic = action_topic
-        self.observation_topic = observation_topic
+        self._init_fields(path, fsync, action_topic, observation_topic, qos)
         self.path.mkdir(parents=True, exist_ok=True)
         self._lock_fd = _lock_bag(self.path, exclusive=False)
         try:
@@ -239,6 +256,38 @@ class BagWriter:
         except BaseException:
             self._unlock()
             raise
+
+    def _init_fields(
+        self,
+        path: str | os.PathLike,
+        fsync: bool,
+        action_topic: str,
+        observation_topic: str,
+        qos: Mapping[str, Sequence[QosDict]] | None,
+    ) -> None:
+        """The state of a writer that has opened nothing yet."""
+        self.path = Path(path)
+        self.action_topic = action_topic
+        self.observation_topic = observation_topic
+        self.fsync = bool(fsync)
+        self.repaired: list[str] = []
+        self._lock_fd: int | None = None
+        self._topics: dict[str, tuple[str, int]] = {}  # topic -> (type, channel), this file
+        self._qos_given = {action_topic: [STEP_QOS], observation_topic: [STEP_QOS]}
+        for topic, profiles in (qos or {}).items():
+            self._qos_given[topic] = parse_qos_profiles(list(profiles))  # checks them
+        self._offered: dict[str, list[QosDict]] = {}  # topic -> offered QoS, whole bag
+        self._schemas: dict[str, tuple[int, Any]] = {}  # type -> (schema id, encoder)
+        self._counts: dict[str, int] = {}  # messages per topic, whole bag
+        self._types: dict[str, str] = {}  # topic -> type, whole bag
+        self._files: list[str] = []
+        self._committed: dict[str, int] = {}
+        self._finished: list[str] = []
+        self._custom: dict[str, str] = {}
+        self._t_min, self._t_max = 2**63 - 1, 0
+        self._file_counts: list[dict[str, Any]] = []
+        self.n_trajectories = 0
+        self._closed = False
 
     def _open(
         self, info: dict[str, Any] | None, action_topic: str, observation_topic: str
@@ -266,29 +315,10 @@ class BagWriter:
         self._files.append(name)
         self._file_counts.append({"path": name, "message_count": 0, "t_min": 2**63 - 1,
                                   "t_max": 0})  # fmt: skip
-        self.register(action_topic, ACTION_TYPE, qos=_STEP_QOS_YAML)
-        self.register(observation_topic, OBSERVATION_TYPE, qos=_STEP_QOS_YAML)
+        self.register(action_topic, ACTION_TYPE)
+        self.register(observation_topic, OBSERVATION_TYPE)
         self._metadata_time = -float("inf")
         self._commit(metadata=True)  # the new file is in metadata.yaml before any message
-
-    def _init_fields(self, path: str | os.PathLike, fsync: bool) -> None:
-        """The state of a writer that has opened nothing yet."""
-        self.path = Path(path)
-        self.fsync = bool(fsync)
-        self.repaired: list[str] = []
-        self._lock_fd: int | None = None
-        self._topics: dict[str, tuple[str, int, str]] = {}  # topic -> (type, channel, qos)
-        self._schemas: dict[str, tuple[int, Any]] = {}  # type -> (schema id, encoder)
-        self._counts: dict[str, int] = {}  # messages per topic, whole bag
-        self._types: dict[str, str] = {}  # topic -> type, whole bag
-        self._files: list[str] = []
-        self._committed: dict[str, int] = {}
-        self._finished: list[str] = []
-        self._custom: dict[str, str] = {}
-        self._t_min, self._t_max = 2**63 - 1, 0
-        self._file_counts: list[dict[str, Any]] = []
-        self.n_trajectories = 0
-        self._closed = False
 
     # ---- opening -----------------------------------------------------------------------
     def _open_existing(self) -> None:
@@ -305,6 +335,14 @@ class BagWriter:
                 f"{self.path}: {len(trajectories)} trajectories readable, "
                 f"{meta['n_trajectories']} were committed; refusing it"
             )
+        # Checked before any repair, so a refused bag is left untouched.
+        for entry in meta["info"].get("topics_with_message_count") or []:
+            try:  # the string form of metadata version <= 8 (older gdpsr bags) reads too
+                tm = entry["topic_metadata"]
+                offered = parse_qos_profiles(tm.get("offered_qos_profiles"))
+                self._offered[str(tm["name"])] = offered
+            except (KeyError, TypeError) as exc:
+                raise BagError(f"{self.path}: unreadable topic in metadata.yaml: {exc}") from exc
         for name, recs, done in zip(meta["files"], per_file, finished, strict=True):
             if not done:
                 self._rewrite_complete(self.path / name, recs)
@@ -314,15 +352,11 @@ class BagWriter:
         self._finished = list(self._files)
         self._custom = {k: str(v) for k, v in meta["custom"].items()}
         self.n_trajectories = len(trajectories)
-        self._recovered_qos: dict[str, str] = {}
         for name, recs in zip(self._files, per_file, strict=True):
             fc = {"path": name, "message_count": len(recs), "t_min": 2**63 - 1, "t_max": 0}
             for r in recs:
                 self._counts[r.topic] = self._counts.get(r.topic, 0) + 1
                 self._types[r.topic] = r.schema_name
-                self._recovered_qos.setdefault(
-                    r.topic, r.channel_metadata.get("offered_qos_profiles", "")
-                )
                 fc["t_min"] = min(fc["t_min"], r.log_time)
                 fc["t_max"] = max(fc["t_max"], r.log_time)
             self._t_min, self._t_max = min(self._t_min, fc["t_min"]), max(self._t_max, fc["t_max"])
@@ -375,12 +409,18 @@ class BagWriter:
 
     # ---- writing -------------------------------------------------------------------------
     def register(
-        self, topic: str, msg_type: str, schema_text: str | None = None, qos: str = ""
+        self,
+        topic: str,
+        msg_type: str,
+        schema_text: str | None = None,
+        qos: Sequence[QosDict] | None = None,
     ) -> None:
         """Declare ``topic`` with messages of ``msg_type`` (``pkg/msg/Name``).
 
         ``schema_text`` (``ros2msg`` with dependencies) defaults to the one built from the
-        installed ``.msg`` files. Registering a topic again with the same type does nothing.
+        installed ``.msg`` files; ``qos`` (the offered profiles) to the writer's ``qos`` for the
+        topic, else what the bag records for it. Registering a topic again with the same type
+        does nothing.
         """
         from mcap_ros2._dynamic import serialize_dynamic
 
@@ -395,11 +435,20 @@ class BagWriter:
             if msg_type not in encoders:
                 raise ValueError(f"cannot build an encoder for {msg_type}")
             self._schemas[msg_type] = (schema_id, encoders[msg_type])
-        metadata = {"offered_qos_profiles": qos} if qos else {}
+        if qos is not None:
+            self._offered[topic] = parse_qos_profiles(list(qos))
+        elif topic in self._qos_given:
+            self._offered[topic] = self._qos_given[topic]
+        offered = self._offered.setdefault(topic, [])
+        # What rosbag2's MCAP storage puts in a channel: the profiles as YAML text, the hash.
+        metadata = {
+            "offered_qos_profiles": dump_qos_profiles(offered),
+            "topic_type_hash": type_hash(msg_type),
+        }
         channel = self._mcap.register_channel(
             topic, "cdr", self._schemas[msg_type][0], metadata=metadata
         )
-        self._topics[topic] = (msg_type, channel, qos)
+        self._topics[topic] = (msg_type, channel)
         self._types[topic] = msg_type
 
     def write(
@@ -418,7 +467,7 @@ class BagWriter:
         if self._closed:
             raise ValueError("the bag writer is closed")
         self.register(topic, msg_type)
-        _, channel, _ = self._topics[topic]
+        _, channel = self._topics[topic]
         data = msg if isinstance(msg, bytes) else self._schemas[msg_type][1](msg)
         t = time.time_ns() if time_ns is None else int(time_ns)
         self._mcap.add_message(channel, t, data, t, sequence)
@@ -472,11 +521,12 @@ class BagWriter:
         duration = max(0, self._t_max - self._t_min) if count else 0
         topics = []
         for topic in sorted(self._types):
-            qos = self._topics.get(topic, ("", 0, ""))[2]
+            # Version 9's form (rosbag2 yaml.hpp): a list of QoS mappings, not YAML text.
             topics.append({
                 "topic_metadata": {
                     "name": topic, "type": self._types[topic], "serialization_format": "cdr",
-                    "offered_qos_profiles": qos, "type_description_hash": "",
+                    "offered_qos_profiles": self._offered.get(topic, []),
+                    "type_description_hash": type_hash(self._types[topic]),
                 },
                 "message_count": self._counts.get(topic, 0),
             })  # fmt: skip
@@ -505,8 +555,7 @@ class BagWriter:
         }}  # fmt: skip
         # libyaml's emitter when PyYAML has it: the pure-Python one can cost more than the
         # steps of the trajectory whose metadata it rewrites.
-        dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
-        text = yaml.dump(doc, Dumper=dumper, sort_keys=False)
+        text = yaml.dump(doc, Dumper=_MetadataDumper, sort_keys=False)
         _atomic_write_text(self.path / "metadata.yaml", text, self.fsync)
         if self.fsync:
             _fsync_dir(self.path)
@@ -631,10 +680,8 @@ def recover_bag(
             repaired = [n for n, done in zip(meta["files"], finished, strict=True) if not done]
             return RecoveryReport(bag, repaired, len(trajectories), counts, dry_run=True)
         w = BagWriter.__new__(BagWriter)
-        w._init_fields(bag, fsync)
+        w._init_fields(bag, fsync, ACTION_TOPIC, OBSERVATION_TOPIC, None)
         w._open_existing()
-        # The recorded topics' QoS, as their channels in the files hold it.
-        w._topics = {t: (w._types[t], -1, q) for t, q in w._recovered_qos.items()}
         if w._stale_metadata:  # e.g. a crash between a file's rewrite and this write
             w._write_metadata()
         return RecoveryReport(

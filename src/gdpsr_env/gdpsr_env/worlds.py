@@ -7,6 +7,7 @@ from pathlib import Path
 from gdpsr_env.gridworld import load_map, make_gridworld
 from gdpsr_env.pomdp import POMDP
 from gdpsr_env.pomdp_file import load_pomdp
+from gdpsr_env.tmaze import make_tmaze, parse_tmaze_name
 
 __all__ = ["WORLDS_DIR", "builtin_worlds", "load_world", "world_path"]
 
@@ -48,18 +49,32 @@ def load_world(
     Parameters
     ----------
     name_or_path : str or Path
-        A builtin name (see :func:`builtin_worlds`), a map file (``.map`` / ``.txt``) or a
-        ``.pomdp`` file.
+        A builtin name (see :func:`builtin_worlds`), a generated T-maze (``tmaze``,
+        ``tmaze:LENGTH``, ``tmaze-grid:LENGTH``; :func:`gdpsr_env.tmaze.make_tmaze`, length 5
+        unless given), a map file (``.map`` / ``.txt``) or a ``.pomdp`` file.
     max_steps : int, optional
-        Step limit (default 11 for maps, 100 for ``.pomdp`` files).
+        Step limit (default 11 for maps, 100 for ``.pomdp`` files, ``LENGTH + 4`` for T-mazes).
     success_prob : float, optional
-        Probability that a gridworld move succeeds (default 0.8); maps only.
+        Probability that a move succeeds (default 0.8 for maps, 1 for T-mazes); maps and
+        T-mazes only.
     goal : (row, col) or int, optional
         Goal cell replacing the map's ``G``; maps only.
 
     """
-    path = world_path(name_or_path)
     key = str(name_or_path)
+    tmaze = parse_tmaze_name(key) if not isinstance(name_or_path, Path) else None
+    if tmaze is not None:
+        if goal is not None:
+            raise ValueError("goal only applies to gridworld maps")
+        corridor, length = tmaze
+        return make_tmaze(
+            length,
+            corridor=corridor,
+            success_prob=1.0 if success_prob is None else success_prob,
+            max_steps=max_steps,
+            name=key,
+        )
+    path = world_path(name_or_path)
     name = key if key in _BUILTIN else path.stem
     suffix = path.suffix.lower()
     if suffix in _MAP_SUFFIXES:
@@ -76,6 +91,6 @@ def load_world(
         steps = DEFAULT_POMDP_STEPS if max_steps is None else max_steps
         return load_pomdp(path, max_steps=steps, name=name)
     raise ValueError(
-        f"unknown world {key!r}: expected one of {builtin_worlds()}, a .map/.txt map file "
-        "or a .pomdp file"
+        f"unknown world {key!r}: expected one of {builtin_worlds()}, tmaze[:LENGTH], "
+        "tmaze-grid[:LENGTH], a .map/.txt map file or a .pomdp file"
     )

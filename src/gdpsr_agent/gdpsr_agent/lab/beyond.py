@@ -24,9 +24,10 @@ Methods (``fn(world, budget, eval_every, seed, options)``, see :mod:`gdpsr_agent
   trajectories only (the model keeps everything, the Q-function forgets the old rewards).
 
 Presets: ``rivals``, ``nonstationary``, ``apprenticeship``, ``customisation`` (40 runs; see
-``EXPERIMENTS.md``). ``python -m gdpsr_agent.lab.beyond figure PRESET RUN_DIR PNG`` redraws
-a run folder of ``scripts/experiment`` with what the generic plot lacks (the change, the
-optimum after it, the target world's optimum, the expert).
+``EXPERIMENTS.md``), ``tmaze`` (long-range memory, :func:`gdpsr_env.tmaze.make_tmaze`).
+``python -m gdpsr_agent.lab.beyond figure PRESET RUN_DIR PNG`` redraws a run folder of
+``scripts/experiment`` with what the generic plot lacks (the change, the optimum after it, the
+target world's optimum, the expert).
 """
 
 from __future__ import annotations
@@ -341,6 +342,26 @@ register_preset(
         "options": {"target": _MOVED_GOAL, "source_budget": 300, "transfer_window": 100},
         "description": "learner trained on GW-25 (300 trajectories) continued on GW-25 with the "
         "goal at (3,7), vs learning that world from scratch",
+    },
+)
+register_preset(
+    "tmaze",
+    {
+        "world": "tmaze:5",
+        "budget": 300,
+        "eval_every": 100,
+        "runs": 20,
+        "seed": 0,
+        "curves": [
+            ("adaptive", 0.2),
+            ("rival-window-1", 0.2),
+            ("rival-window-2", 0.2),
+            ("rival-window-3", 0.2),
+            ("rival-belief", 0.2),
+            ("suffix", 0.2),
+        ],
+        "description": "T-maze, corridor 5 (cue seen once, 7 steps before the turn): the TPSR "
+        "learner vs windows of 1-3 pairs, the suffix model (depth 3) and the true belief",
     },
 )
 

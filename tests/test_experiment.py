@@ -15,8 +15,10 @@ from rosutil import ROOT
 from gdpsr_agent.lab.registry import (
     ExperimentSpec,
     RunResult,
+    RunTask,
     get_method,
     get_preset,
+    load_problem,
     presets,
     register_method,
     register_preset,
@@ -123,6 +125,21 @@ def test_committed_results_are_what_their_preset_reruns(name):
     assert len(runs) == spec.runs * len(spec.curves)
     assert {r.run for r in runs} == set(range(spec.runs))
     assert all(r.points[-1][0] == spec.budget for r in runs)
+
+
+@pytest.mark.parametrize("name", ["suffix-gw25", "suffix-gw47"])
+def test_committed_suffix_runs_rerun_to_their_numbers(name):
+    # the suffix learner's first evaluations take seconds: rerun run 0 to 100 trajectories
+    from gdpsr_agent.lab.run import execute_task
+
+    spec = get_preset(name)
+    committed = next(
+        r
+        for r in reusable_runs(spec, ROOT / "docs" / "results" / name)
+        if r.method == "suffix" and r.run == 0
+    )
+    task = RunTask(spec.world, "suffix", committed.epsilon, 0, spec.seed, 100, 50, {})
+    assert execute_task(task).points == committed.points[:2]
 
 
 def test_get_preset_returns_a_copy():
@@ -326,6 +343,22 @@ def test_cli_set_gives_learner_arguments(tmp_path):
             cli.build_spec(cli.parse_args(["--set", bad]))
     with pytest.raises(SystemExit):
         cli.parse_args(["--set", "rank=4", "--through-ros"])
+
+
+def test_random_worlds_resolve_in_load_problem_and_the_cli():
+    from gdpsr_agent.lab import experiment as cli
+    from gdpsr_env.worlds import load_world
+
+    spec = cli.build_spec(cli.parse_args(["--world", "random:7", "--runs", "2"]))
+    assert spec.world == "random:7"
+    pomdp = load_problem(spec.world)
+    assert pomdp.name == "random:7" and pomdp.max_steps == 11
+    assert pomdp.key() == load_world("random:7").key()
+    assert load_problem("random:7") is pomdp  # cached per process
+    assert load_problem("random:8").key() != pomdp.key()
+    for bad in ("random:x", "random:-1"):
+        with pytest.raises(ValueError, match="bad random world"):
+            load_problem(bad)
 
 
 def test_markdown_table(tiny_result):

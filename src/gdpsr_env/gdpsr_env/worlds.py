@@ -1,4 +1,4 @@
-"""Named worlds: builtin maps and models, generated random maps (``random:SEED``), user files."""
+"""Named worlds: builtin maps and models, generated maps (``random:SEED``), T-mazes, user files."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from gdpsr_env.gridworld import GridMap, load_map, make_gridworld, parse_map
 from gdpsr_env.mapgen import generate_map
 from gdpsr_env.pomdp import POMDP
 from gdpsr_env.pomdp_file import load_pomdp
+from gdpsr_env.tmaze import make_tmaze, parse_tmaze_name
 
 __all__ = [
     "RANDOM_PREFIX",
@@ -89,13 +90,13 @@ def world_path(name_or_path: str | Path) -> Path:
 
 def _unknown(key: str) -> ValueError:
     return ValueError(
-        f"unknown world {key!r}: expected one of {builtin_worlds()}, {RANDOM_PREFIX}SEED, a "
-        ".map/.txt map file or a .pomdp file"
+        f"unknown world {key!r}: expected one of {builtin_worlds()}, {RANDOM_PREFIX}SEED, "
+        "tmaze[:LENGTH], tmaze-grid[:LENGTH], a .map/.txt map file or a .pomdp file"
     )
 
 
 def world_map(name_or_path: str | Path) -> GridMap | None:
-    """Return the map of a gridworld world, or None for a ``.pomdp`` world.
+    """Return the map of a gridworld world, or None for a ``.pomdp`` world or a T-maze.
 
     Parameters
     ----------
@@ -108,6 +109,8 @@ def world_map(name_or_path: str | Path) -> GridMap | None:
         On an unknown world, a bad ``random:`` name or a map that cannot be read or parsed.
 
     """
+    if not isinstance(name_or_path, Path) and parse_tmaze_name(str(name_or_path)) is not None:
+        return None
     seed = random_world_seed(name_or_path)
     if seed is not None:
         return parse_map(generate_map(seed))
@@ -133,17 +136,33 @@ def load_world(
     ----------
     name_or_path : str or Path
         A builtin name (see :func:`builtin_worlds`), ``random:SEED`` (the gridworld of
-        :func:`gdpsr_env.mapgen.generate_map` ``(SEED)``, named ``random:SEED``), a map file
+        :func:`gdpsr_env.mapgen.generate_map` ``(SEED)``, named ``random:SEED``), a generated
+        T-maze (``tmaze``, ``tmaze:LENGTH``, ``tmaze-grid:LENGTH``;
+        :func:`gdpsr_env.tmaze.make_tmaze`, length 5 unless given), a map file
         (``.map`` / ``.txt``) or a ``.pomdp`` file.
     max_steps : int, optional
-        Step limit (default 11 for maps, builtin, random or files; 100 for ``.pomdp`` files).
+        Step limit (default 11 for maps, builtin, random or files; 100 for ``.pomdp`` files;
+        ``LENGTH + 4`` for T-mazes).
     success_prob : float, optional
-        Probability that a gridworld move succeeds (default 0.8); maps only.
+        Probability that a move succeeds (default 0.8 for maps, 1 for T-mazes); maps and
+        T-mazes only.
     goal : (row, col) or int, optional
         Goal cell replacing the map's ``G``; maps only.
 
     """
     key = str(name_or_path)
+    tmaze = parse_tmaze_name(key) if not isinstance(name_or_path, Path) else None
+    if tmaze is not None:
+        if goal is not None:
+            raise ValueError("goal only applies to gridworld maps")
+        corridor, length = tmaze
+        return make_tmaze(
+            length,
+            corridor=corridor,
+            success_prob=1.0 if success_prob is None else success_prob,
+            max_steps=max_steps,
+            name=key,
+        )
     grid = world_map(name_or_path)
     if grid is not None:
         seed = random_world_seed(key)

@@ -78,8 +78,10 @@ def _fake_method(world, budget, eval_every, seed, options):
 
 # -------------------------------------------------------------------------------- registries
 @pytest.mark.parametrize(
-    "name", ["fig2a", "fig2b", "fig2b-long", "fig2c", "fig2d", "fig2d-long", "fig3", "quick"]
-)
+    "name",
+    ["fig2a", "fig2b", "fig2c", "fig2d", "fig2d-long", "fig3", "epsilon-sweep", "gw47-epsilon",
+     "gw47-epsilon-long", "quick"],
+)  # fmt: skip
 def test_presets_resolve(name):
     spec = get_preset(name)
     assert name in presets()
@@ -90,16 +92,55 @@ def test_presets_resolve(name):
     assert spec.tasks()[0].world == spec.world
 
 
-def test_paper_presets_settings():
-    assert get_preset("fig2a").world == "gw25" and get_preset("fig2b").world == "gw47"
-    assert get_preset("fig2a").runs == 100 and get_preset("fig3").runs == 40
-    assert ("adaptive", 0.5) in get_preset("fig2c").curves
-    assert len({e for _, e in get_preset("fig3").curves}) >= 5
+#: The paper's captions, and the preset that reproduces each plot: (world, epsilon of "our
+#: algorithm", runs, trajectories). Figure 2: "Plots (a), (b) and (c) show policy performances
+#: on GW-25, with exploration constant ɛ set at 0.2, 0.3, and 0.5 respectively, in our
+#: algorithm. Plot (d) shows policy performances on GW-47, with ɛ = 0.2 in our algorithm. All
+#: results were averaged over 100 runs." Figure 3: "Run time comparisons on Gridworld problem
+#: GW-27, with ɛ = 0.5 in our algorithm. Results were averaged over 40 runs." (the text: "on
+#: GW-25 (with ɛ = 0.5 in our algorithm)"; there is no GW-27). Budget: the x axes end at 600.
+CAPTIONS = {
+    "fig2a": ("gw25", 0.2, 100, 600),
+    "fig2b": ("gw25", 0.3, 100, 600),
+    "fig2c": ("gw25", 0.5, 100, 600),
+    "fig2d": ("gw47", 0.2, 100, 600),
+    "fig3": ("gw25", 0.5, 40, 600),
+}
 
 
-@pytest.mark.parametrize("name", ["fig2b", "fig2d"])
-def test_long_gw47_presets_extend_the_papers(name):
-    base, long = get_preset(name), get_preset(f"{name}-long")
+@pytest.mark.parametrize("name", sorted(CAPTIONS))
+def test_paper_presets_are_their_captions(name):
+    world, eps, runs, budget = CAPTIONS[name]
+    spec = get_preset(name)
+    assert (spec.world, spec.runs, spec.budget) == (world, runs, budget)
+    # Each plot is "our algorithm" at the caption's epsilon against the regular approach.
+    assert spec.curves == [("adaptive", eps), ("regular", None)]
+    assert spec.options == ({"learning_time": True} if name == "fig3" else {})
+    assert spec.description.startswith(f"Figure {name[3]}" + (f"({name[4]})" if name[4:] else ""))
+
+
+@pytest.mark.parametrize("name", sorted(CAPTIONS))
+def test_committed_paper_results_are_their_captions(name):
+    # What docs/results/NAME holds, read from its files, not from the preset.
+    world, eps, runs, budget = CAPTIONS[name]
+    folder = ROOT / "docs" / "results" / name
+    if not (folder / "results.csv").is_file():
+        pytest.skip(f"docs/results/{name} is not committed")
+    spec = json.loads((folder / "spec.json").read_text())
+    summary = json.loads((folder / "summary.json").read_text())
+    assert (spec["world"], spec["runs"], spec["budget"]) == (world, runs, budget)
+    assert summary["world"] == world
+    assert [(c["mode"], c["epsilon"]) for c in summary["curves"]] == [
+        ("adaptive", eps),
+        ("regular", None),
+    ]
+    assert all(c["runs"] == runs and c["trajectories"][-1] == budget for c in summary["curves"])
+
+
+@pytest.mark.parametrize(("base", "long"), [("fig2d", "fig2d-long"),
+                                           ("gw47-epsilon", "gw47-epsilon-long")])  # fmt: skip
+def test_long_gw47_presets_extend_the_papers(base, long):
+    base, long = get_preset(base), get_preset(long)
     assert (long.world, long.curves, long.seed, long.options) == (
         base.world,
         base.curves,
@@ -294,7 +335,7 @@ def test_cli_modes_times_epsilons(tmp_path):
     spec = cli.build_spec(args)
     assert spec.curves == [("adaptive", 0.2), ("adaptive", 0.5), ("regular", None)]
     assert (spec.world, spec.runs) == ("gw47", 3)
-    spec = cli.build_spec(cli.parse_args(["--preset", "fig2b", "--runs", "4"]))
+    spec = cli.build_spec(cli.parse_args(["--preset", "fig2d", "--runs", "4"]))
     assert (spec.world, spec.runs, spec.budget) == ("gw47", 4, 600)
 
 
@@ -311,7 +352,8 @@ def test_cli_set_gives_learner_arguments(tmp_path):
     assert spec.description.endswith("; learner svd_update=recompute, fqi_window=None, tol=0.01")
     spec = cli.build_spec(cli.parse_args([*args, "--mode", "adaptive", "--epsilon", "0.2"]))
     assert spec.description == (
-        "Figure 2(c): GW-25, eps 0.5 vs eps 0.2 vs regular; curves adaptive eps 0.2; "
+        "Figure 2(c): GW-25, goal-directed (eps 0.5) vs regular (uniform random); curves "
+        "adaptive eps 0.2; "
         "learner svd_update=recompute, fqi_window=None, tol=0.01"
     )
     spec = cli.build_spec(cli.parse_args([*args, "--description", "an ablation"]))

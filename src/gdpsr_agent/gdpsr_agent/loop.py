@@ -9,6 +9,7 @@ only; the agent node runs the same learner one episode at a time over ROS.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING
 
@@ -186,6 +187,7 @@ def run_learning(
     n_eval: int = 100,
     first_sampler: Callable[[object, int, np.random.Generator], list[Trajectory]] | None = None,
     world_changes: Mapping[int, object] | None = None,
+    timings: list | None = None,
 ) -> list[LearningPoint]:
     """Run the learning loop up to ``budget`` trajectories, evaluating along the way.
 
@@ -270,18 +272,28 @@ def run_learning(
     points: list[LearningPoint] = []
     n_done = 0
     next_eval = int(eval_every)
+    sampling = learning = 0.0
     while n_done < budget:
         while changes and changes[0][0] <= n_done:
             world = changes.pop(0)[1]
         size = min(first_batch if n_done == 0 else batch, budget - n_done)
+        t0 = time.perf_counter()
         if n_done == 0 and first_sampler is not None:
-            learner.partial_fit(first_sampler(world, size, sample_rng))
+            new = first_sampler(world, size, sample_rng)
         else:
-            learner.partial_fit(learner.sample(world, size, sample_rng))
+            new = learner.sample(world, size, sample_rng)
+        t1 = time.perf_counter()
+        learner.partial_fit(new)
+        sampling += t1 - t0
+        learning += time.perf_counter() - t1
         n_done += size
         success = None
         if n_done >= next_eval or n_done >= budget:
+            t1 = time.perf_counter()
             learner.plan()
+            learning += time.perf_counter() - t1
+            if timings is not None:
+                timings.append((sampling, learning))
             eval_rng = np.random.default_rng(eval_ss.spawn(1)[0])
             success = evaluate(world, learner.model_, learner.q_, n_eval, eval_rng)
             points.append((n_done, success))

@@ -19,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+from gdpsr_agent.lab.bench.common import machine_probe
 from gdpsr_agent.lab.plots import plot_curves, plot_epsilon_sweep
 from gdpsr_agent.lab.registry import (
     ExperimentSpec,
@@ -30,8 +31,8 @@ from gdpsr_agent.lab.registry import (
     uses_epsilon,
 )
 from gdpsr_agent.lab.results import (
-    CSV_FIELDS,
     ExperimentResult,
+    csv_fields,
     csv_rows,
     markdown_paired,
     markdown_table,
@@ -41,6 +42,7 @@ from gdpsr_agent.lab.results import (
     write_results,
 )
 from gdpsr_agent.lab.run import run_experiment
+from gdpsr_agent.lab.runtime import markdown_runtime, plot_runtime, runtime_summary
 from gdpsr_agent.tools.launch import ROOT, interrupt_on_sigterm
 
 
@@ -358,6 +360,8 @@ def main(argv: list[str] | None = None) -> int:
         flush=True,
     )
     (out / "spec.json").write_text(json.dumps(dataclasses.asdict(spec), indent=2) + "\n")
+    timed_spec = bool(spec.options.get("learning_time"))
+    machine: dict = {}
     if args.from_csv:
         wanted = set(spec.curves)
         runs = [
@@ -374,19 +378,22 @@ def main(argv: list[str] | None = None) -> int:
     elif args.through_ros:
         result = run_through_ros(spec, out, args.quiet)
     else:
+        if timed_spec:
+            machine = {"load_start": os.getloadavg()[0], "probe_start": machine_probe()}
         # Finished runs are appended to partial.csv as they arrive (the reused ones first), so
         # an interrupted experiment can still be aggregated or continued (--reuse DIR).
         saved = len(reuse)
+        timed = timed_spec
         with open(out / "partial.csv", "w", newline="") as partial:
             writer = csv.writer(partial)
-            writer.writerow(CSV_FIELDS)
+            writer.writerow(csv_fields(timed))
             for run in reuse:
-                writer.writerows(csv_rows(run))
+                writer.writerows(csv_rows(run, timed))
             partial.flush()
 
             def save(run: RunResult) -> None:
                 nonlocal saved
-                writer.writerows(csv_rows(run))
+                writer.writerows(csv_rows(run, timed))
                 partial.flush()
                 saved += 1
 
@@ -408,6 +415,16 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 return 130
     paths = write_results(result, out)
+    runtime = None
+    if timed_spec and any(r.learn_seconds is not None for r in result.runs):
+        runtime = runtime_summary(result.runs, spec.curves)
+        if machine:
+            machine.update(load_end=os.getloadavg()[0], probe_end=machine_probe())
+            machine["cpus"] = os.cpu_count()
+            runtime["machine"] = machine
+            written = json.loads(paths["spec"].read_text())
+            paths["spec"].write_text(json.dumps({**written, "machine": machine}, indent=2) + "\n")
+        (out / "runtime.json").write_text(json.dumps(runtime, indent=2) + "\n")
     if not args.no_plot:
         n_runs = max(c.runs for c in result.curves)
         title = args.title or (
@@ -415,6 +432,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         curves = result.summary()["curves"]
         plot_curves(out / "curves.png", curves, result.oracle, title)
+        if runtime is not None:
+            plot_runtime(out / "runtime.png", runtime, f"{title}: time to each success level")
         if len({c["epsilon"] for c in curves if c["epsilon"] is not None}) >= 3:
             top = max(max(c["trajectories"]) for c in curves)
             at = sorted(
@@ -428,6 +447,19 @@ def main(argv: list[str] | None = None) -> int:
         at = list(range(100, top + 1, 100)) or [top]
         table += "\n\nPaired by run, mean ± standard error:\n\n"
         table += markdown_paired(result.runs, spec.curves, at)
+    if runtime is not None:
+        text = markdown_runtime(runtime)
+        m = runtime.get("machine")
+        if m:
+            text += (
+                f"\n\nReference workload (`machine_probe`: 25 scikit-learn Extra-Trees on fixed "
+                f"data) {m['probe_start']:.3f} s before the runs, {m['probe_end']:.3f} s after; "
+                f"1-minute load average {m['load_start']:.2f} / {m['load_end']:.2f}, "
+                f"{m['cpus']} CPUs."
+            )
+        print("\nLearning seconds to each success level (mean ± std over the runs reaching it):")
+        print(text)
+        table += "\n\nLearning seconds to each success level:\n\n" + text
     (out / "table.md").write_text(table + "\n")
     print(
         f"\n{len(result.runs)} runs in {result.seconds:.1f} s; results: {paths['csv']}, "

@@ -26,8 +26,10 @@ with ``world`` a :class:`~gdpsr_env.pomdp.POMDP`, ``budget`` the total number of
 trajectories, ``eval_every`` the evaluation period (in trajectories; an evaluation is also due
 at the budget), ``seed`` the run's :class:`numpy.random.SeedSequence` (spawn children from it;
 never use a global RNG) and ``options`` a plain dict: ``epsilon`` (float or None),
-``first_batch``, ``batch``, ``n_eval`` and ``learner`` (keyword arguments for
-:class:`GoalDirectedLearner`), plus whatever keys the method itself documents (pass them with
+``first_batch``, ``batch``, ``n_eval``, ``learner`` (keyword arguments for
+:class:`GoalDirectedLearner`) and ``learning_time`` (the built-in methods then record the
+seconds of learning work behind every evaluated policy, :attr:`RunResult.learn_seconds`),
+plus whatever keys the method itself documents (pass them with
 ``ExperimentSpec(options={...})``). It returns ``(trajectories so far, success rate)`` at each
 evaluation, in increasing order of trajectories. ``fn`` must be a module-level function
 (it is pickled to worker processes) and deterministic given ``seed``.
@@ -266,6 +268,7 @@ class RunResult:
     points: list  # [(trajectories, success)]
     elapsed: list  # seconds since the run's start at each point
     seconds: float
+    learn_seconds: list | None = None  # learning work at each point (option learning_time)
 
 
 def run_seed(seed: int, run: int) -> np.random.SeedSequence:

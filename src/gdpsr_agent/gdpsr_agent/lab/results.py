@@ -24,8 +24,10 @@ from gdpsr_agent.lab.registry import ExperimentSpec, RunResult, load_problem
 
 __all__ = [
     "CSV_FIELDS",
+    "TIMED_CSV_FIELDS",
     "CurveResult",
     "ExperimentResult",
+    "csv_fields",
     "csv_rows",
     "markdown_paired",
     "markdown_table",
@@ -144,6 +146,13 @@ def oracle_values(world: str, random: bool = False) -> dict:
 
 # ------------------------------------------------------------------------------------ writers
 CSV_FIELDS = ("world", "mode", "epsilon", "run", "seed", "trajectories", "success", "wall_seconds")
+#: The columns of an experiment with option ``learning_time``: its runs' learning seconds too.
+TIMED_CSV_FIELDS = (*CSV_FIELDS, "learn_seconds")
+
+
+def csv_fields(timed: bool) -> tuple[str, ...]:
+    """The results.csv header: :data:`TIMED_CSV_FIELDS` if ``timed``, else :data:`CSV_FIELDS`."""
+    return TIMED_CSV_FIELDS if timed else CSV_FIELDS
 
 
 def write_results(result: ExperimentResult, out: Path | str) -> dict[str, Path]:
@@ -155,11 +164,12 @@ def write_results(result: ExperimentResult, out: Path | str) -> dict[str, Path]:
         "summary": out / "summary.json",
         "spec": out / "spec.json",
     }
+    timed = any(r.learn_seconds is not None for r in result.runs)
     with open(paths["csv"], "w", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow(CSV_FIELDS)
+        writer.writerow(csv_fields(timed))
         for r in result.runs:
-            writer.writerows(csv_rows(r))
+            writer.writerows(csv_rows(r, timed))
     paths["summary"].write_text(json.dumps(result.summary(), indent=2) + "\n")
     spec = dataclasses.asdict(result.spec)
     spec["seconds"] = result.seconds
@@ -168,13 +178,22 @@ def write_results(result: ExperimentResult, out: Path | str) -> dict[str, Path]:
     return paths
 
 
-def csv_rows(r: RunResult) -> list[list]:
-    """The results.csv rows of one run (in :data:`CSV_FIELDS` order)."""
+def csv_rows(r: RunResult, timed: bool = False) -> list[list]:
+    """The results.csv rows of one run (in :func:`csv_fields` order).
+
+    With ``timed`` a last column holds the run's learning seconds at each point (empty for a
+    run that has none).
+    """
     eps = "" if r.epsilon is None else r.epsilon
-    return [
+    rows = [
         [r.world, r.method, eps, r.run, r.seed, n, f"{s:.6g}", f"{w:.4f}"]
         for (n, s), w in zip(r.points, r.elapsed, strict=True)
     ]
+    if timed:
+        learn = r.learn_seconds or [None] * len(rows)
+        for row, v in zip(rows, learn, strict=True):
+            row.append("" if v is None else f"{v:.4f}")
+    return rows
 
 
 def reusable_runs(spec: ExperimentSpec, folder: Path | str) -> list[RunResult]:
@@ -230,6 +249,8 @@ def read_csv(path: Path | str) -> list[RunResult]:
                 )
             r.points.append((int(row["trajectories"]), float(row["success"])))
             r.elapsed.append(float(row["wall_seconds"]))
+            if row.get("learn_seconds"):
+                r.learn_seconds = [*(r.learn_seconds or []), float(row["learn_seconds"])]
             r.seconds = max(r.seconds, r.elapsed[-1])
     return list(rows.values())
 

@@ -36,9 +36,11 @@ def execute_task(task: RunTask) -> RunResult:
     world = load_problem(task.world)
     options = {"epsilon": task.epsilon, **task.options}
     marks: list[float] = []
+    learning: list[float] = []
     import_trees()  # once per process: the run's time is the run's
     t0 = time.perf_counter()
     options["_clock"] = (t0, marks)
+    options["_learning"] = learning
     with limit_blas_threads(1):
         points = fn(world, task.budget, task.eval_every, run_seed(task.seed, task.run), options)
     seconds = time.perf_counter() - t0
@@ -54,11 +56,45 @@ def execute_task(task: RunTask) -> RunResult:
         points,
         [float(m) for m in marks],
         seconds,
+        [float(v) for v in learning] if learning and len(learning) == len(points) else None,
     )
 
 
 # --------------------------------------------------------------------------- built-in methods
 _LEARNER_DEFAULTS: dict = {}
+
+
+def learning_seconds(learner, mode: str, timing: tuple[float, float]) -> float:
+    """Seconds of learning work behind the policy evaluated now (option ``learning_time``).
+
+    Parameters
+    ----------
+    learner : GoalDirectedLearner
+        The run's learner, just planned for the evaluation.
+    mode : {"adaptive", "regular"}
+        The method.
+    timing : (float, float)
+        ``run_learning``'s cumulative ``(sampling, learning)`` seconds at this evaluation.
+
+    Returns
+    -------
+    float
+        Adaptive: sampling plus every relearn and replan so far (the learning loop as it ran).
+        Regular: sampling plus one learn-and-plan from scratch on all the trajectories so
+        far, timed here on a fresh learner with the same parameters (the paper's regular
+        approach learns the model once, then plans); the run itself, which updates its
+        model at every evaluation, goes on untouched.
+
+    """
+    from gdpsr_agent.learner import GoalDirectedLearner
+
+    sampling, learning = timing
+    if mode != "regular":
+        return float(sampling + learning)
+    fresh = GoalDirectedLearner(**learner.get_params())
+    t0 = time.perf_counter()
+    fresh.fit(list(learner.trajectories_))
+    return float(sampling + time.perf_counter() - t0)
 
 
 def _learning_method(mode: str) -> MethodFn:
@@ -72,9 +108,15 @@ def _learning_method(mode: str) -> MethodFn:
             kwargs["epsilon"] = float(eps)
         learner = GoalDirectedLearner(world.n_actions, world.n_observations, mode=mode, **kwargs)
         clock = options.get("_clock")
+        timed = bool(options.get("learning_time")) and "_learning" in options
+        timings: list = []
 
         def callback(_learner, _n, success):
-            if clock is not None and success is not None:
+            if success is None:
+                return
+            if timed:
+                options["_learning"].append(learning_seconds(learner, mode, timings[-1]))
+            if clock is not None:
                 clock[1].append(time.perf_counter() - clock[0])
 
         return run_learning(
@@ -87,6 +129,7 @@ def _learning_method(mode: str) -> MethodFn:
             seed=seed,
             callback=callback,
             n_eval=int(options.get("n_eval", 100)),
+            timings=timings if timed else None,
         )
 
     method.__name__ = method.__qualname__ = f"_{mode}_method"

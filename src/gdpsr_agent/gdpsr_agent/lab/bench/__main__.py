@@ -154,7 +154,8 @@ def parse_args(argv):
         nargs=2,
         metavar=("GW25_DIR", "GW47_DIR"),
         help="also report the wall time of a whole measured Figure 2: the scripts/experiment "
-        "outputs of all GW-25 curves (fig2c) and all GW-47 curves (fig2d)",
+        "outputs of all GW-25 curves (--preset fig2c --epsilon 0.5 0.2) and all GW-47 curves "
+        "(--preset gw47-epsilon)",
     )
     p.add_argument(
         "--fig2-jobs",

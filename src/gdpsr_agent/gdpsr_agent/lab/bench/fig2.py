@@ -75,9 +75,9 @@ def bench_fig2(args) -> dict:
         "measured_runs": min(measured.values(), default=0),
     }
     # A GW-47 run's time depends on whether its exploration finds the goal, so the runs
-    # measured need not have 100 runs' mix; the committed 100-run Figure 2(d) carries its own
-    # times: the 100-run figure with GW-47 at that mix.
-    committed = ROOT / "docs" / "results" / "fig2d" / "summary.json"
+    # measured need not have 100 runs' mix; the committed 100-run GW-47 curves (gw47-epsilon:
+    # this section's three) carry their own times: the 100-run figure with GW-47 at that mix.
+    committed = ROOT / "docs" / "results" / "gw47-epsilon" / "summary.json"
     if committed.is_file():
         curves = json.loads(committed.read_text())["curves"]
         mix = {_curve_key("gw47", c): c["seconds_per_run"] for c in curves}
@@ -102,8 +102,9 @@ def bench_fig2(args) -> dict:
 def _fig2_full(folders: list[Path]) -> dict:
     """The wall time of a whole measured Figure 2: one experiment folder per world.
 
-    Each folder is a ``scripts/experiment`` output of all its world's curves (``fig2c``:
-    GW-25, ``fig2d``: GW-47), run in one go: ``spec.json``'s ``seconds`` is its wall time.
+    Each folder is a ``scripts/experiment`` output of all its world's curves (e.g.
+    ``--preset fig2c --epsilon 0.5 0.2``: GW-25, ``--preset gw47-epsilon``: GW-47), run in one
+    go: ``spec.json``'s ``seconds`` is its wall time.
     """
     worlds, total, runs = {}, 0.0, set()
     for folder in folders:
@@ -193,8 +194,8 @@ def report(res: dict, args) -> str:
             L += [
                 "GW-47's seconds per run have a heavy tail: a run whose exploration finds the "
                 "goal takes several times longer, and runs 0–9 find none, so the sum above "
-                f"understates 100 runs. The committed {g['committed_gw47_runs']}-run Figure 2(d) "
-                "(`docs/results/fig2d`, with the times of the run that produced it) took "
+                f"understates 100 runs. The committed {g['committed_gw47_runs']}-run GW-47 curves "
+                "(`docs/results/gw47-epsilon`, with the times of the run that produced them) took "
                 + ", ".join(f"{v:.1f} s ({k})" for k, v in mix.items())
                 + " per run; with those for GW-47 and this run's GW-25 times, the full Figure 2 "
                 f"at 100 runs is **{g['parallel_hours_100_committed_mix']:.2f} h** on "

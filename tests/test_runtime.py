@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import subprocess
 import sys
@@ -13,7 +14,7 @@ from rosutil import ROOT
 
 from gdpsr_agent.lab.registry import ExperimentSpec, RunResult
 from gdpsr_agent.lab.results import TIMED_CSV_FIELDS, read_csv, write_results
-from gdpsr_agent.lab.run import run_experiment
+from gdpsr_agent.lab.run import LEVEL_STEP, run_experiment
 from gdpsr_agent.lab.runtime import (
     level_grid,
     markdown_runtime,
@@ -55,12 +56,21 @@ def test_learning_seconds_exclude_the_evaluations(timed_and_plain):
     timed, _ = timed_and_plain
     for r in timed.runs:
         assert len(r.learn_seconds) == len(r.points)
-        assert all(v > 0 for v in r.learn_seconds)
         # Work behind the policy evaluated at a point, at most the run's time up to it.
-        assert all(v <= w for v, w in zip(r.learn_seconds, r.elapsed, strict=True))
+        assert all(v <= w for v, w in zip(r.learn_seconds, r.elapsed, strict=True) if v == v)
     for r in (r for r in timed.runs if r.method == "adaptive"):
-        # The adaptive loop's work only accumulates.
+        # The adaptive loop's work only accumulates, and is known at every evaluation.
+        assert all(v > 0 for v in r.learn_seconds)
         assert r.learn_seconds == sorted(r.learn_seconds)
+    for r in (r for r in timed.runs if r.method == "regular"):
+        # Timed (from scratch) exactly where the run first reaches a new multiple of 0.1.
+        best = 0
+        for (_, success), v in zip(r.points, r.learn_seconds, strict=True):
+            level = int(success / LEVEL_STEP + 1e-9)
+            assert (v > 0) if level > best else math.isnan(v)
+            best = max(best, level)
+        for level in level_grid(timed.runs):
+            time_to_level(r, level)  # every level on the grid is timed where it is reached
 
 
 def test_timed_results_csv_round_trip(timed_and_plain, tmp_path):
@@ -72,7 +82,7 @@ def test_timed_results_csv_round_trip(timed_and_plain, tmp_path):
     for r in timed.runs:
         again = back[(r.method, r.run)]
         assert again.points == r.points
-        assert again.learn_seconds == pytest.approx(r.learn_seconds, abs=1e-4)
+        assert again.learn_seconds == pytest.approx(r.learn_seconds, abs=1e-4, nan_ok=True)
     write_results(plain, tmp_path / "p")  # an untimed experiment keeps the plain columns
     assert all(r.learn_seconds is None for r in read_csv(tmp_path / "p" / "results.csv"))
 
@@ -88,6 +98,9 @@ def test_time_to_level_is_the_first_evaluation_at_or_above():
     assert time_to_level(r, 0.3) == 2.0
     assert time_to_level(r, 0.4) == 4.0
     assert time_to_level(r, 0.5) is None
+    untimed = _run("regular", None, 1, [0.0, 0.15], [1.0, float("nan")])
+    with pytest.raises(ValueError, match="not timed"):
+        time_to_level(untimed, 0.1)
     with pytest.raises(ValueError, match="learning_time"):
         time_to_level(RunResult("gw25", "regular", None, 0, 0, [(100, 0.5)], [1.0], 1.0), 0.1)
 
@@ -105,7 +118,11 @@ def test_runtime_summary_counts_the_runs_reaching_each_level():
     assert adaptive["reached"] == [2, 1] and regular["reached"] == [1, 0]
     assert adaptive["mean"][0] == pytest.approx(15.0) and adaptive["std"][0] == pytest.approx(5.0)
     assert regular["mean"] == [1.0, None]
+    assert adaptive["trajectories"] == [pytest.approx(125.0), 150.0]
     assert s["ratio"] == [pytest.approx(15.0), None]  # no ratio where regular never got there
+    # Paired by run index: only run 0 reaches 0.1 in both curves (20 s - 1 s).
+    assert s["paired"][0] == {"pairs": 1, "mean": pytest.approx(19.0), "se": None}
+    assert s["paired"][1]["pairs"] == 0
     table = markdown_runtime(s)
     assert "(2/2)" in table and "(0/2)" in table and table.count("\n") == 3
     json.dumps(s)  # runtime.json

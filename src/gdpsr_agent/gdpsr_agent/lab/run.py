@@ -12,6 +12,8 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterable
 
+import numpy as np
+
 from gdpsr_agent.lab.registry import (
     ExperimentSpec,
     MethodFn,
@@ -64,7 +66,15 @@ def execute_task(task: RunTask) -> RunResult:
 _LEARNER_DEFAULTS: dict = {}
 
 
-def learning_seconds(learner, mode: str, timing: tuple[float, float]) -> float:
+#: Option ``learning_time``: regular runs time their learn-and-plan from scratch only at the
+#: evaluations where the success first reaches a new multiple of this (the level grid of
+#: :mod:`gdpsr_agent.lab.runtime`); elsewhere their learning seconds are NaN.
+LEVEL_STEP = 0.1
+
+
+def learning_seconds(
+    learner, mode: str, timing: tuple[float, float], from_scratch: bool = True
+) -> float:
     """Seconds of learning work behind the policy evaluated now (option ``learning_time``).
 
     Parameters
@@ -75,6 +85,8 @@ def learning_seconds(learner, mode: str, timing: tuple[float, float]) -> float:
         The method.
     timing : (float, float)
         ``run_learning``'s cumulative ``(sampling, learning)`` seconds at this evaluation.
+    from_scratch : bool, default=True
+        Regular only: whether to time the learn-and-plan from scratch (NaN if not).
 
     Returns
     -------
@@ -91,6 +103,8 @@ def learning_seconds(learner, mode: str, timing: tuple[float, float]) -> float:
     sampling, learning = timing
     if mode != "regular":
         return float(sampling + learning)
+    if not from_scratch:
+        return float("nan")
     fresh = GoalDirectedLearner(**learner.get_params())
     t0 = time.perf_counter()
     fresh.fit(list(learner.trajectories_))
@@ -110,12 +124,16 @@ def _learning_method(mode: str) -> MethodFn:
         clock = options.get("_clock")
         timed = bool(options.get("learning_time")) and "_learning" in options
         timings: list = []
+        best = [0]  # the highest multiple of LEVEL_STEP reached so far
 
         def callback(_learner, _n, success):
             if success is None:
                 return
             if timed:
-                options["_learning"].append(learning_seconds(learner, mode, timings[-1]))
+                level = int(np.floor(success / LEVEL_STEP + 1e-9))
+                new = level > best[0]
+                best[0] = max(best[0], level)
+                options["_learning"].append(learning_seconds(learner, mode, timings[-1], new))
             if clock is not None:
                 clock[1].append(time.perf_counter() - clock[0])
 

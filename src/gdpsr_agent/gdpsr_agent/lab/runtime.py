@@ -6,7 +6,9 @@ relearning and replanning; evaluations excluded; see
 :func:`gdpsr_agent.lab.run.learning_seconds`). Here, for every run and every success level
 ``L`` on a grid, the time to ``L`` is that number at the run's first evaluation whose success
 is at least ``L``; a run that never reaches ``L`` has no time for it, and the count of runs
-that do is reported beside the mean and standard deviation over them.
+that do is reported beside the mean and standard deviation over them. (A regular run times its
+learn-and-plan from scratch only at those evaluations, where it first reaches a new multiple of
+:data:`gdpsr_agent.lab.run.LEVEL_STEP`; its other points hold NaN.)
 
 ``python -m gdpsr_agent.lab.runtime RUN_DIR [PNG]`` prints the table of a run folder of
 ``scripts/experiment`` and writes its ``runtime.json`` (and the plot).
@@ -24,6 +26,7 @@ import numpy as np
 from gdpsr_agent.lab.registry import RunResult
 
 __all__ = [
+    "first_reaching",
     "level_grid",
     "markdown_runtime",
     "plot_runtime",
@@ -39,8 +42,8 @@ def level_grid(runs: Iterable[RunResult], step: float = 0.1) -> list[float]:
     return [round(step * i, 10) for i in range(1, k + 1)]
 
 
-def time_to_level(run: RunResult, level: float) -> float | None:
-    """Learning seconds of ``run`` at its first evaluation with success >= ``level``.
+def first_reaching(run: RunResult, level: float) -> tuple[int, float] | None:
+    """``(trajectories, learning seconds)`` at the first evaluation with success >= ``level``.
 
     None if the run never reaches ``level``; ValueError if it recorded no learning seconds.
     """
@@ -49,10 +52,22 @@ def time_to_level(run: RunResult, level: float) -> float | None:
             f"run {run.method} eps={run.epsilon} #{run.run} recorded no learning seconds "
             "(run it with option learning_time)"
         )
-    for (_, success), seconds in zip(run.points, run.learn_seconds, strict=True):
+    for (n, success), seconds in zip(run.points, run.learn_seconds, strict=True):
         if success >= level - 1e-12:
-            return float(seconds)
+            if not np.isfinite(seconds):
+                raise ValueError(
+                    f"run {run.method} eps={run.epsilon} #{run.run} was not timed at {n} "
+                    f"trajectories, where it first reaches {level:g} (levels are multiples "
+                    "of gdpsr_agent.lab.run.LEVEL_STEP)"
+                )
+            return int(n), float(seconds)
     return None
+
+
+def time_to_level(run: RunResult, level: float) -> float | None:
+    """Learning seconds of ``run`` at its first evaluation with success >= ``level`` (or None)."""
+    hit = first_reaching(run, level)
+    return None if hit is None else hit[1]
 
 
 def runtime_summary(
@@ -73,13 +88,18 @@ def runtime_summary(
     -------
     dict
         ``{"levels": [...], "curves": [{"mode", "epsilon", "runs", "reached": [int],
-        "mean": [float | None], "std": [float | None]}], "ratio": [float | None]}``;
-        ``ratio`` is the first curve's mean time over the second's, per level (None where
-        either has no run reaching it).
+        "mean": [float | None], "std": [float | None], "trajectories": [float | None]}],
+        "ratio": [float | None], "paired": [{"pairs", "mean", "se"}]}``: per level, the
+        runs reaching it, the mean and std of their seconds and their mean trajectories at
+        that point. ``ratio`` is the first curve's mean time over the second's (None where
+        either has no run reaching the level); ``paired`` the first curve's seconds minus the
+        second's, run by run (same run index, same seed) over the runs where both reach the
+        level, mean and standard error (None with fewer than two pairs).
 
     """
     levels = [float(v) for v in (level_grid(runs) if levels is None else levels)]
     out: dict = {"levels": levels, "curves": []}
+    hits: list[dict] = []
     for method, eps in curves:
         group = [r for r in runs if (r.method, r.epsilon) == (method, eps)]
         entry: dict = {
@@ -89,16 +109,34 @@ def runtime_summary(
             "reached": [],
             "mean": [],
             "std": [],
+            "trajectories": [],
         }
+        by_level = {}
         for level in levels:
-            t = np.array([v for v in (time_to_level(r, level) for r in group) if v is not None])
+            got = {r.run: h for r in group if (h := first_reaching(r, level)) is not None}
+            by_level[level] = got
+            t = np.array([h[1] for h in got.values()])
+            n = np.array([h[0] for h in got.values()])
             entry["reached"].append(int(t.size))
             entry["mean"].append(float(t.mean()) if t.size else None)
             entry["std"].append(float(t.std()) if t.size else None)
+            entry["trajectories"].append(float(n.mean()) if n.size else None)
         out["curves"].append(entry)
+        hits.append(by_level)
     if len(out["curves"]) >= 2:
         a, b = out["curves"][0]["mean"], out["curves"][1]["mean"]
         out["ratio"] = [x / y if x is not None and y else None for x, y in zip(a, b, strict=True)]
+        out["paired"] = []
+        for level in levels:
+            ha, hb = hits[0][level], hits[1][level]
+            d = np.array([ha[i][1] - hb[i][1] for i in sorted(set(ha) & set(hb))])
+            out["paired"].append(
+                {
+                    "pairs": int(d.size),
+                    "mean": float(d.mean()) if d.size else None,
+                    "se": float(d.std(ddof=1) / np.sqrt(d.size)) if d.size >= 2 else None,
+                }
+            )
     return out
 
 
@@ -107,20 +145,37 @@ def _name(c: dict) -> str:
 
 
 def markdown_runtime(summary: dict) -> str:
-    """The summary as a Markdown table: one row per level, mean ± std seconds (runs reaching)."""
+    """The summary as a Markdown table, one row per level.
+
+    Per curve the mean ± std seconds over the runs reaching the level (how many of all) and
+    their mean trajectories there; then the ratio of the first curve's mean to the second's
+    and their paired difference (mean ± standard error, pairs).
+    """
     curves = summary["curves"]
     head = "| success ≥ | " + " | ".join(f"{_name(c)}: s (runs)" for c in curves)
-    ratio = summary.get("ratio")
+    head += " | " + " | ".join(f"{_name(c)}: trajectories" for c in curves)
+    ratio, paired = summary.get("ratio"), summary.get("paired")
+    extra = 0
     if ratio is not None:
-        head += f" | {_name(curves[0])} / {_name(curves[1])}"
-    lines = [head + " |", "|---" * (len(curves) + 1 + (ratio is not None)) + "|"]
+        a, b = _name(curves[0]), _name(curves[1])
+        head += f" | {a} / {b} | {a} − {b}: s, paired (pairs)"
+        extra = 2
+    lines = [head + " |", "|---" * (2 * len(curves) + 1 + extra) + "|"]
     for i, level in enumerate(summary["levels"]):
         cells = []
         for c in curves:
             n, m, s = c["reached"][i], c["mean"][i], c["std"][i]
             cells.append(f"{m:.1f} ± {s:.1f} ({n}/{c['runs']})" if n else f"— (0/{c['runs']})")
+        for c in curves:
+            n = c.get("trajectories", [None] * len(summary["levels"]))[i]
+            cells.append("—" if n is None else f"{n:.0f}")
         if ratio is not None:
             cells.append("—" if ratio[i] is None else f"{ratio[i]:.1f}")
+            p = paired[i] if paired else {"pairs": 0, "mean": None, "se": None}
+            if p["pairs"] >= 2:
+                cells.append(f"{p['mean']:+.1f} ± {p['se']:.1f} ({p['pairs']})")
+            else:
+                cells.append(f"— ({p['pairs']})")
         lines.append(f"| {level:g} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

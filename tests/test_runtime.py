@@ -156,3 +156,22 @@ def test_cli_fig3_writes_the_runtime_table_and_the_reference_workload(tmp_path):
     assert json.loads((out / "spec.json").read_text())["machine"] == runtime["machine"]
     assert (out / "runtime.png").is_file()
     assert "Learning seconds to each success level" in (out / "table.md").read_text()
+
+
+def test_learning_seconds_of_regular_is_sampling_plus_one_fit_from_scratch():
+    from gdpsr_agent.lab.run import learning_seconds
+    from gdpsr_agent.learner import GoalDirectedLearner
+    from gdpsr_env.worlds import load_world
+
+    world = load_world("gw25")
+    learner = GoalDirectedLearner(
+        world.n_actions, world.n_observations, mode="regular", fqi_iterations=3,
+        n_estimators=3, random_state=1,
+    )  # fmt: skip
+    learner.partial_fit(learner.sample(world, 30, 2))
+    assert not learner.is_planned  # regular: stored only
+    seconds = learning_seconds(learner, "regular", (100.0, 50.0))
+    assert 100.0 < seconds < 150.0  # the run's sampling, plus a fit, not the run's learning
+    assert not learner.is_planned  # timed on a fresh learner: the run is untouched
+    assert math.isnan(learning_seconds(learner, "regular", (100.0, 50.0), from_scratch=False))
+    assert learning_seconds(learner, "adaptive", (100.0, 50.0)) == 150.0

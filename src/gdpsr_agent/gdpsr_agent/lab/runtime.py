@@ -262,7 +262,8 @@ def main(argv: list[str] | None = None) -> int:
     (folder / "runtime.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(markdown_runtime(summary))
     if len(args) == 2:
-        plot_runtime(args[1], summary, f"{spec.world}: time to each success level")
+        title = f"{spec.world}, {spec.runs} runs: learning seconds to each success level"
+        plot_runtime(args[1], summary, title)
     return 0
 
 

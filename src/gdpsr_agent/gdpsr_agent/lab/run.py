@@ -81,7 +81,7 @@ def learning_seconds(
 
     Parameters
     ----------
-    learner : GoalDirectedLearner
+    learner : GoalDirectedLearner or SuffixLearner
         The run's learner, just planned for the evaluation.
     mode : {"adaptive", "regular"}
         The method.
@@ -100,29 +100,40 @@ def learning_seconds(
         model at every evaluation, goes on untouched.
 
     """
-    from gdpsr_agent.learner import GoalDirectedLearner
-
     sampling, learning = timing
     if mode != "regular":
         return float(sampling + learning)
     if not from_scratch:
         return float("nan")
-    fresh = GoalDirectedLearner(**learner.get_params())
+    fresh = type(learner)(**learner.get_params())
     t0 = time.perf_counter()
     fresh.fit(list(learner.trajectories_))
     return float(sampling + time.perf_counter() - t0)
 
 
-def _learning_method(mode: str) -> MethodFn:
-    def method(world, budget, eval_every, seed, options):
+def _make_learner(kind: str, mode: str, world, options: dict):
+    """The learner of a built-in method: ``kind`` "tpsr" (the paper's) or "suffix"."""
+    eps = options.get("epsilon")
+    if kind == "tpsr":
         from gdpsr_agent.learner import GoalDirectedLearner
-        from gdpsr_agent.loop import run_learning
 
         kwargs = {**_LEARNER_DEFAULTS, **options.get("learner", {})}
-        eps = options.get("epsilon")
-        if eps is not None:
-            kwargs["epsilon"] = float(eps)
-        learner = GoalDirectedLearner(world.n_actions, world.n_observations, mode=mode, **kwargs)
+        cls = GoalDirectedLearner
+    else:
+        from gdpsr_agent.suffix_learner import SuffixLearner
+
+        kwargs = dict(options.get("suffix", {}))
+        cls = SuffixLearner
+    if eps is not None:
+        kwargs["epsilon"] = float(eps)
+    return cls(world.n_actions, world.n_observations, mode=mode, **kwargs)
+
+
+def _learning_method(kind: str, mode: str, name: str) -> MethodFn:
+    def method(world, budget, eval_every, seed, options):
+        from gdpsr_agent.loop import run_learning
+
+        learner = _make_learner(kind, mode, world, options)
         clock = options.get("_clock")
         timed = bool(options.get("learning_time")) and "_learning" in options
         timings: list = []
@@ -139,12 +150,15 @@ def _learning_method(mode: str) -> MethodFn:
             if clock is not None:
                 clock[1].append(time.perf_counter() - clock[0])
 
+        # the paper's first batch is 100; replanning the suffix model is cheap, so its first
+        # batch is one ordinary batch
+        first = 100 if kind == "tpsr" else int(options.get("batch", 10))
         return run_learning(
             world,
             learner,
             int(budget),
             int(eval_every),
-            first_batch=int(options.get("first_batch", 100)),
+            first_batch=int(options.get("first_batch", first)),
             batch=int(options.get("batch", 10)),
             seed=seed,
             callback=callback,
@@ -152,51 +166,17 @@ def _learning_method(mode: str) -> MethodFn:
             timings=timings if timed else None,
         )
 
-    method.__name__ = method.__qualname__ = f"_{mode}_method"
+    # worker processes find the method by this name (the module-level variable below)
+    method.__name__ = method.__qualname__ = name
     return method
 
 
-_adaptive_method = _learning_method("adaptive")
-_regular_method = _learning_method("regular")
+_adaptive_method = _learning_method("tpsr", "adaptive", "_adaptive_method")
+_regular_method = _learning_method("tpsr", "regular", "_regular_method")
+_suffix_method = _learning_method("suffix", "adaptive", "_suffix_method")
+_suffix_regular_method = _learning_method("suffix", "regular", "_suffix_regular_method")
 register_method("adaptive", _adaptive_method)
 register_method("regular", _regular_method, uses_epsilon=False)
-
-
-def _suffix_learning_method(mode: str) -> MethodFn:
-    def method(world, budget, eval_every, seed, options):
-        from gdpsr_agent.loop import run_learning
-        from gdpsr_agent.suffix_learner import SuffixLearner
-
-        kwargs = dict(options.get("suffix", {}))
-        eps = options.get("epsilon")
-        if eps is not None:
-            kwargs["epsilon"] = float(eps)
-        learner = SuffixLearner(world.n_actions, world.n_observations, mode=mode, **kwargs)
-        clock = options.get("_clock")
-
-        def callback(_learner, _n, success):
-            if clock is not None and success is not None:
-                clock[1].append(time.perf_counter() - clock[0])
-
-        # replanning is cheap: the first batch is one ordinary batch, not the paper's 100
-        return run_learning(
-            world,
-            learner,
-            int(budget),
-            int(eval_every),
-            first_batch=int(options.get("first_batch", options.get("batch", 10))),
-            batch=int(options.get("batch", 10)),
-            seed=seed,
-            callback=callback,
-            n_eval=int(options.get("n_eval", 100)),
-        )
-
-    method.__name__ = method.__qualname__ = f"_suffix_{mode}_method"
-    return method
-
-
-_suffix_method = _suffix_learning_method("adaptive")
-_suffix_regular_method = _suffix_learning_method("regular")
 register_method("suffix", _suffix_method)
 register_method("suffix-regular", _suffix_regular_method, uses_epsilon=False)
 

@@ -281,7 +281,7 @@ def ros_run(task: RunTask, run_dir: Path, timeout: float = 3600.0) -> RunResult:
     result.startup_seconds = 0.0 if first is None else (first - launched_ns) / 1e9
     # The learner's own time (relearn + replan of every iteration, as its statuses report it).
     per_iteration = {m.iteration: m.relearn_seconds + m.replan_seconds for m in statuses}
-    result.learn_seconds = float(sum(v for k, v in per_iteration.items() if k > 0))
+    result.learner_seconds = float(sum(v for k, v in per_iteration.items() if k > 0))
     return result
 
 

@@ -77,7 +77,7 @@ def bench_ros(args) -> dict:
         "ratio": ros.seconds / same["seconds"],
         "ratio_independent": ros.seconds / local.seconds,
         "startup_seconds": startup,
-        "ros_learn_seconds": getattr(ros, "learn_seconds", None),
+        "ros_learn_seconds": getattr(ros, "learner_seconds", None),
         "same_data_learn_seconds": same["learn_seconds"],
         "ratio_after_startup": (ros.seconds - startup) / same["seconds"],
         "ros_success": ros.points[-1][1] if ros.points else None,

@@ -11,6 +11,8 @@
     goal: [-1, -1]       # [row, col]; [-1, -1] = the map's G
     seed: 0
     visualize: false     # env/map, env/markers, env/pose for RViz/Foxglove
+    clock_step: 0.1      # simulated seconds per step on /clock (publish_clock; the launch
+                         # file sets publish_clock with use_sim_time)
 
 /**/gdpsr_agent:
   ros__parameters:

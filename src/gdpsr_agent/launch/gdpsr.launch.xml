@@ -8,7 +8,8 @@
   Every node reads params_file (one section per node name, "/**/" matching any namespace).
   world is set before the file, so a params file that names a world keeps it (a run's
   params file fixes its world); the installed default file names none. use_sim_time is set
-  after it, on every node.
+  after it, on every node; with use_sim_time:=true the env is the clock source
+  (publish_clock: /clock advances by its clock_step per step).
 -->
 <launch>
   <arg name="namespace" default="" description="Namespace of every node, e.g. /robot1."/>
@@ -26,6 +27,7 @@
     <param name="world" value="$(var world)"/>
     <param from="$(var params_file)"/>
     <param name="use_sim_time" value="$(var use_sim_time)"/>
+    <param name="publish_clock" value="$(var use_sim_time)"/>
   </node>
 
   <node pkg="gdpsr_agent" exec="agent_node" name="gdpsr_agent" namespace="$(var namespace)"

@@ -38,6 +38,7 @@ from gdpsr_agent.session import AgentSession, InstalledPolicy, Observed
 from gdpsr_agent.tpsr import SVD_UPDATES
 from gdpsr_env.ros import diagnostics as diag
 from gdpsr_env.ros import interface as itf
+from gdpsr_env.ros.clock import steady_timer
 from gdpsr_env.ros.params import ParamSpec, declare_validated, in_range, one_of, run_node
 from gdpsr_msgs.msg import EnvStatus, LearningStatus, PolicySnapshot
 from gdpsr_msgs.srv import DescribeEnv, LoadModel, SaveModel
@@ -317,7 +318,7 @@ class AgentNode(EpisodeNode):
             target=self._learn_loop, name="gdpsr-learning", daemon=True
         )
         self._learner_thread.start()
-        self.create_timer(STATUS_MIN_INTERVAL / 2, self._on_status_timer)
+        steady_timer(self, STATUS_MIN_INTERVAL / 2, self._on_status_timer)
         self._publish_status()
         self._step_rate = diag.Rate()
         self._recent_rejections = diag.RecentCount()
@@ -513,6 +514,15 @@ class AgentNode(EpisodeNode):
         """Forget the dropped episode's messages; publish the dropped-episode counter."""
         self._recording = None
         self._publish_status()
+
+    def idle_reason(self) -> str | None:
+        """With sync_learning: waiting for the due batch's relearn/replan."""
+        s = self.session
+        if s is None or s.finished or 0 < s.max_trajectories <= s.n_trajectories:
+            return None
+        if s.sync and (s.learning or s.batch_due()):
+            return "for the relearn/replan of the due batch (sync_learning)"
+        return None
 
     def on_idle(self) -> None:
         """Announce the end of the budget once."""

@@ -7,6 +7,12 @@ counts observations that are out of turn or malformed, and when an observation d
 within ``step_timeout`` it drops the partial episode and waits for the environment to answer
 ``env/describe`` again (e.g. after a restart). Subclasses create the session and react to
 completed trajectories and evaluations.
+
+The watchdog runs on the steady clock, so a node on ``use_sim_time:=true`` connects and acts
+before (and without) ``/clock``; every wait that can last (for the environment, for DDS to
+match the step topics, for an observation, for ``/clock``, and a subclass's own, see
+:meth:`EpisodeNode.idle_reason`) is logged with its reason once it lasts
+:data:`~gdpsr_env.ros.clock.STALL_AFTER` seconds (:class:`~gdpsr_env.ros.clock.Waits`).
 """
 
 from __future__ import annotations
@@ -21,11 +27,12 @@ from rclpy.node import Node
 from gdpsr_agent.session import AgentSession, Decision, Observed
 from gdpsr_env.ros import interface as itf
 from gdpsr_env.ros import wire
+from gdpsr_env.ros.clock import CLOCK_TOPIC, STALL_AFTER, Waits, steady_timer
 from gdpsr_env.ros.dedicated import DedicatedSubscription
 from gdpsr_msgs.msg import Action, FilterState, Observation
 from gdpsr_msgs.srv import DescribeEnv, Reset
 
-#: Seconds between "waiting for the environment" log lines.
+#: Seconds between two "no answer from the environment" warnings.
 WAIT_LOG_PERIOD = 5.0
 #: Seconds to wait for an answer of env/describe or env/reset before asking again (a server
 #: killed with SIGKILL can still look ready for a while: the request would wait forever).
@@ -53,7 +60,7 @@ class EpisodeNode(Node):
         self._next_episode = 1
         self._sent_at = 0.0
         self._called_at = 0.0
-        self._last_wait_log = 0.0
+        self.waits = Waits.for_node(self)
 
         self._action_pub = self.create_publisher(
             Action, itf.ACTION_TOPIC, itf.STEP_QOS, event_callbacks=itf.PUBLISHER_EVENTS
@@ -82,7 +89,7 @@ class EpisodeNode(Node):
         self._reset = self.create_client(
             Reset, itf.RESET_SERVICE, callback_group=self._control_group
         )
-        self.create_timer(0.2, self._watchdog, callback_group=self._control_group)
+        steady_timer(self, 0.2, self._watchdog, callback_group=self._control_group)
         # Nothing is awaited before a session exists (made once env/describe answers, in the
         # executor), so observations may be taken from now on.
         self._observations.start()
@@ -123,9 +130,72 @@ class EpisodeNode(Node):
     def on_dropped(self) -> None:
         """Called (under the lock) after an episode was dropped on a timeout."""
 
+    def idle_reason(self) -> str | None:
+        """Why the session starts no episode though connected (under the lock), or None.
+
+        None also when idling is the point (the budget is done); a subclass names its own
+        waits (a policy to come, learning to finish).
+        """
+        return None
+
+    # ---- waits ---------------------------------------------------------------------------------
+    def _note_waits(self, now: float) -> None:
+        """Tell :attr:`waits` what the node waits for now (called by the watchdog)."""
+        w = self.waits
+        if self.get_parameter("use_sim_time").value and self.get_clock().now().nanoseconds == 0:
+            w.waiting(
+                "clock",
+                f"use_sim_time is true and nothing has published {CLOCK_TOPIC} yet: ROS time "
+                "stands at 0 (acting goes on; start the env with publish_clock:=true, or a "
+                "simulator)",
+            )
+        else:
+            w.done("clock")
+        with self._lock:
+            s = self.session
+            level = "info"
+            if self.halted:
+                reason = None
+            elif s is None or not self._connected:
+                describe = self.resolve_service_name(itf.DESCRIBE_SERVICE)
+                if self._describe_future is not None or self._reset_future is not None:
+                    reason = f"for an answer of {describe} or env/reset"
+                elif not self._describe.service_is_ready():
+                    reason = f"for {describe} (is the env node running?)"
+                else:
+                    reason = f"to connect through {describe}"
+            elif s.awaiting is not None:
+                late = now - self._sent_at
+                d = s.awaiting
+                reason = (
+                    f"for the observation of episode {d.episode_id} step {d.step} "
+                    f"(dropped after step_timeout {self.step_timeout():g} s)"
+                    if late >= STALL_AFTER
+                    else None
+                )
+                level = "warning"
+            elif s.episode is None:
+                reason = self._match_reason() or self.idle_reason()
+            else:
+                reason = None
+        if reason is None:
+            w.done("acting")
+        else:
+            w.waiting("acting", reason, level)
+
+    def _match_reason(self) -> str | None:
+        """Why the step topics cannot carry an episode yet (DDS matching), or None."""
+        if self._action_pub.get_subscription_count() == 0:
+            return f"for a subscriber of {self._action_pub.topic_name} (the env's; DDS discovery)"
+        observation = self.resolve_topic_name(itf.OBSERVATION_TOPIC)
+        if self.count_publishers(observation) == 0:
+            return f"for a publisher of {observation} (the env's; DDS discovery)"
+        return None
+
     # ---- connection --------------------------------------------------------------------------
     def _watchdog(self) -> None:
         now = time.monotonic()
+        self._note_waits(now)
         with self._lock:
             if self.halted:
                 return
@@ -147,13 +217,7 @@ class EpisodeNode(Node):
                 self._abandon_calls()
             return
         if not self._describe.service_is_ready():
-            if now - self._last_wait_log > WAIT_LOG_PERIOD:
-                self._last_wait_log = now
-                self.get_logger().info(
-                    f"waiting for {self.resolve_service_name(itf.DESCRIBE_SERVICE)} "
-                    "(is the env node running?)"
-                )
-            return
+            return  # said by _note_waits once it lasts
         self._called_at = now
         self._describe_future = self._describe.call_async(DescribeEnv.Request())
         self._describe_future.add_done_callback(self._on_described)
@@ -240,10 +304,7 @@ class EpisodeNode(Node):
             return
         # Both directions must be matched, or the first action or its answer could be lost
         # (reliable but volatile); the watchdog retries every 0.2 s.
-        if (
-            self._action_pub.get_subscription_count() == 0
-            or self.count_publishers(self.resolve_topic_name(itf.OBSERVATION_TOPIC)) == 0
-        ):
+        if self._match_reason() is not None:
             return
         decision = s.begin_episode(self._next_episode)
         if decision is None:

@@ -45,6 +45,7 @@ from gdpsr_agent.ros.snapshot import snapshot_to_policy
 from gdpsr_agent.tpsr import TPSRModel
 from gdpsr_env.ros import interface as itf
 from gdpsr_env.ros import visuals
+from gdpsr_env.ros.clock import steady_timer
 from gdpsr_msgs.msg import FilterState, Observation, PolicySnapshot
 
 #: Topic of the agent's MarkerArray.
@@ -350,7 +351,7 @@ class EpisodeMarkers:
             callback_group=group,
             event_callbacks=itf.SUBSCRIPTION_EVENTS,
         )
-        node.create_timer(PUBLISH_PERIOD, self._on_timer, callback_group=group)
+        steady_timer(node, PUBLISH_PERIOD, self._on_timer, callback_group=group)
 
     def _tap(self, topic: str, msg_type: str, msg: Any) -> None:
         if self.record is not None:

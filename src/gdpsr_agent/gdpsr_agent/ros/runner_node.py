@@ -150,6 +150,12 @@ class PolicyRunnerNode(EpisodeNode):
             "received"
         )
 
+    def idle_reason(self) -> str | None:
+        """Waiting for a policy snapshot."""
+        if self.policy is None:
+            return f"for a policy on {self.resolve_topic_name(itf.POLICY_TOPIC)}"
+        return None
+
     def make_session(self, d: DescribeEnv.Response) -> AgentSession:
         """A greedy-only session."""
         return AgentSession(

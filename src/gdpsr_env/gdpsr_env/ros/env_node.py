@@ -12,22 +12,32 @@ With ``visualize:=true`` (gridworlds only) it also publishes the standard visual
 ``env/pose`` (PoseStamped of the true cell after every step, stamped like the Observation it
 goes with, and at every episode start). They are built after the step is answered.
 
+With ``publish_clock:=true`` the env is the simulation's time source: simulated time advances
+by ``clock_step`` seconds per executed action and is published on ``/clock``
+(``rosgraph_msgs/msg/Clock``) at each step (and once a second while idle, for nodes that join
+late); the env's own messages are stamped with it. Nodes started with ``use_sim_time:=true``
+then follow the simulated world. Timers run on the steady clock (:mod:`gdpsr_env.ros.clock`).
+
 Run: ``scripts/run gdpsr_env env_node --ros-args -p world:=gw25 -p seed:=1``
 """
 
 from __future__ import annotations
 
 import threading
+import time
 from collections import Counter
 from typing import Any
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
+from rclpy.time import Time
+from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
 
 from gdpsr_env.gridworld import GridMap, load_map
 from gdpsr_env.pomdp import POMDP, Simulator
+from gdpsr_env.ros import clock as simclock
 from gdpsr_env.ros import diagnostics as diag
 from gdpsr_env.ros import interface as itf
 from gdpsr_env.ros import visuals, wire
@@ -45,6 +55,8 @@ STATUS_MIN_INTERVAL = 0.2
 MAP_SUFFIXES = (".map", ".txt")
 #: Seconds between two warnings of the same rejection kind.
 WARN_THROTTLE = 5.0
+#: Seconds between two publications of an unchanged /clock while no action comes.
+CLOCK_IDLE_PERIOD = 1.0
 
 
 def _check_goal(value: Any) -> str | None:
@@ -94,6 +106,21 @@ PARAMS = (
         " every step) in frame 'map' for RViz/Foxglove.",
         read_only=True,
     ),
+    ParamSpec(
+        "publish_clock",
+        False,
+        "Be the simulation's time source: publish /clock (rosgraph_msgs/Clock) at each step,"
+        " simulated time advancing by clock_step per action, and stamp the env's messages with"
+        " it. For nodes run with use_sim_time:=true (the launch file sets it with use_sim_time).",
+        read_only=True,
+    ),
+    ParamSpec(
+        "clock_step",
+        0.1,
+        "Simulated seconds per executed action (with publish_clock).",
+        in_range(0.0, 3600.0, lo_open=True),
+        read_only=True,
+    ),
 )
 
 
@@ -118,6 +145,16 @@ class EnvNode(Node):
         self._rejected: Counter[str] = Counter()
         self._status_dirty = True
         self._last_status = 0.0
+        self._sim_clock: simclock.SimClock | None = None
+        self._clock_pub = None
+        self._last_clock = 0.0
+        if values["publish_clock"]:
+            self._sim_clock = simclock.SimClock(values["clock_step"])
+            self._clock_pub = self.create_publisher(
+                Clock, simclock.CLOCK_TOPIC, simclock.CLOCK_QOS,
+                event_callbacks=itf.PUBLISHER_EVENTS,
+            )  # fmt: skip
+            self._publish_clock()
 
         self._obs_pub = self.create_publisher(
             Observation, itf.OBSERVATION_TOPIC, itf.STEP_QOS, event_callbacks=itf.PUBLISHER_EVENTS
@@ -142,7 +179,7 @@ class EnvNode(Node):
         self._diagnostics = diag.Diagnostics(self, "simulator", self.diagnose)
         self.create_service(DescribeEnv, itf.DESCRIBE_SERVICE, self._on_describe)
         self.create_service(Reset, itf.RESET_SERVICE, self._on_reset)
-        self.create_timer(STATUS_MIN_INTERVAL, self._on_status_timer)
+        simclock.steady_timer(self, STATUS_MIN_INTERVAL, self._on_status_timer)
         self._visual_pubs: tuple[Any, Any, Any] | None = None
         self._visual_key: tuple[Any, ...] | None = None
         if values["visualize"]:
@@ -235,7 +272,10 @@ class EnvNode(Node):
             step_grid, true_state = self._episode_grid, self._sim.state
             self._step += 1
             self._executed += 1
-            now = self.get_clock().now()
+            if self._sim_clock is not None:
+                self._sim_clock.advance()
+                self._publish_clock()
+            now = self._now()
             out = wire.encode_observation(
                 self._episode_id, self._step, msg.action, int(obs), float(reward),
                 bool(terminal), bool(truncated), now.nanoseconds,
@@ -304,7 +344,7 @@ class EnvNode(Node):
             changed, self._visual_key = key != self._visual_key, key
         if grid is None:
             return
-        now = self.get_clock().now().to_msg()
+        now = self._now().to_msg()
         if changed:
             map_pub.publish(visuals.occupancy_grid(grid, now))
             markers_pub.publish(visuals.start_goal_markers(grid, goal, now))
@@ -343,7 +383,7 @@ class EnvNode(Node):
         """Return the current status message."""
         with self._lock:
             msg = EnvStatus()
-            msg.header.stamp = self.get_clock().now().to_msg()
+            msg.header.stamp = self._now().to_msg()
             msg.world = str(self._settings["world"])
             msg.episode_id = self._episode_id
             msg.step = self._step
@@ -383,10 +423,29 @@ class EnvNode(Node):
         return r
 
     def _on_status_timer(self) -> None:
-        now = self.get_clock().now().nanoseconds * 1e-9
+        now = time.monotonic()  # steady: the status goes out on sim time without /clock too
         if self._status_dirty or now - self._last_status >= STATUS_PERIOD:
             self._last_status = now
             self._status_pub.publish(self.status())
+        if self._clock_pub is not None and now - self._last_clock >= CLOCK_IDLE_PERIOD:
+            with self._lock:
+                self._publish_clock()
+
+    # ---- time --------------------------------------------------------------------------------
+    def _now(self) -> Time:
+        """The time the env stamps its messages with: simulated with publish_clock, else ROS."""
+        if self._sim_clock is not None:
+            return Time(nanoseconds=self._sim_clock.now_ns)
+        return self.get_clock().now()
+
+    def _publish_clock(self) -> None:
+        """Publish the simulated time on /clock.
+
+        Under the lock (or before the threads start): the action thread and the idle repeat
+        must not reorder a step's time and an older one.
+        """
+        self._clock_pub.publish(self._sim_clock.message())
+        self._last_clock = time.monotonic()
 
 
 def main(args: list[str] | None = None) -> int:

@@ -179,6 +179,8 @@ def test_wilson_interval_by_hand():
     assert low == 0.0 and high == pytest.approx(z**2 / (10 + z**2))
     low, high = wilson_interval(5, 10)
     assert (low + high) / 2 == pytest.approx(0.5)
+    for n in range(1, 40):  # exactly 0 and 1 at the extremes, not a rounding past them
+        assert wilson_interval(0, n)[0] == 0.0 and wilson_interval(n, n)[1] == 1.0
     with pytest.raises(ValueError):
         wilson_interval(0, 0)
 

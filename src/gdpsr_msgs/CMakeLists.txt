@@ -4,6 +4,7 @@ project(gdpsr_msgs)
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(std_msgs REQUIRED)
+find_package(action_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Action.msg"
@@ -17,7 +18,9 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/Reset.srv"
   "srv/SaveModel.srv"
   "srv/LoadModel.srv"
-  DEPENDENCIES std_msgs
+  "action/Learn.action"
+  "action/Evaluate.action"
+  DEPENDENCIES std_msgs action_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

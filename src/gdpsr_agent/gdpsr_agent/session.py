@@ -148,6 +148,9 @@ class AgentSession:
         self._eval_results: list[bool] = []
         self._next_eval = self.eval_every  # trajectory count of the next evaluation budget
         self.episode: _Episode | None = None
+        #: True: start no episode (the one in progress completes): a canceled Learn or
+        #: Evaluate goal stops acting this way until the next goal or budget change.
+        self.hold = False
 
     # ---- learning schedule -------------------------------------------------------------
     @property
@@ -256,6 +259,9 @@ class AgentSession:
         """Start episode ``episode_id`` and return its first action (None: nothing to do now)."""
         if self._pending_policy is not None:
             self.policy, self._pending_policy = self._pending_policy, None
+        if self.hold:
+            self.episode = None
+            return None
         evaluation = bool(self._eval_queue)
         if not evaluation and 0 < self.max_trajectories <= self.n_trajectories:
             self.episode = None

@@ -9,7 +9,9 @@ the single-threaded executor): every N_i completed trajectories (100, then 10) i
 policy are swapped in atomically between episodes and published as a latched
 :class:`PolicySnapshot`, with a latched :class:`LearningStatus`. Services ``agent/save`` and
 ``agent/load`` write and read checkpoints (``.npz`` + ``.json``, loaded with
-``allow_pickle=False``).
+``allow_pickle=False``). The ``agent/learn`` action (``gdpsr_msgs/action/Learn``) runs a budget
+of trajectories as a goal, with feedback, cancel (stop after the episode, save) and a result
+(:mod:`gdpsr_agent.ros.actions`).
 
 Run: ``scripts/run gdpsr_agent agent_node --ros-args -p mode:=adaptive -p epsilon:=0.2``
 """
@@ -31,6 +33,7 @@ from gdpsr_agent.recorder import BagWriter, trajectory_messages
 from gdpsr_agent.recording import ACTION_TYPE, OBSERVATION_TYPE, QosDict, qos_profile
 from gdpsr_agent.resume import merged, plan_resume
 from gdpsr_agent.ros import markers
+from gdpsr_agent.ros.actions import LearnServer
 from gdpsr_agent.ros.episode_node import EpisodeNode
 from gdpsr_agent.ros.markers import EpisodeMarkers
 from gdpsr_agent.ros.snapshot import policy_to_snapshot
@@ -331,6 +334,7 @@ class AgentNode(EpisodeNode):
             f"agent ready: mode={self.p['mode']} epsilon={self.p['epsilon']} "
             f"rank={self.p['rank']} seed={self.p['seed']}; waiting for {itf.DESCRIBE_SERVICE}"
         )
+        self._learn_server = LearnServer(self)  # agent/learn: start, watch, stop a budget
         self._markers = EpisodeMarkers(self)  # agent/markers behind publish_markers (default off)
         # The bag also carries the statuses (and, with publish_markers, the visual topics), so a
         # recorded run replays in scripts/watch --bag, Foxglove or RViz.
@@ -451,6 +455,7 @@ class AgentNode(EpisodeNode):
                     s.set_eval_every(int(self.p["eval_every"]))
                 if "max_trajectories" in changes:
                     self._announced_done = False
+                    s.hold = False  # a new budget acts again (after a canceled Learn goal)
         self.get_logger().info(f"parameters changed: {changes}")
         return None
 

@@ -5,7 +5,9 @@ snapshot's flat arrays (numpy only: no scikit-learn, no pickle), and runs greedy
 through the env contract, for evaluation or for deployment on a robot that only receives the
 policy. A newer snapshot is used from the next episode. Publishes its success rate on
 ``runner/result`` (latched :class:`EvaluationResult`) and logs it; with ``episodes`` > 0 it
-stops acting after that many episodes (and exits if ``exit_when_done``).
+stops acting after that many episodes (and exits if ``exit_when_done``). The ``runner/evaluate``
+action (``gdpsr_msgs/action/Evaluate``) runs a number of episodes as a goal and returns their
+own success rate.
 
 Run: ``scripts/run gdpsr_agent policy_runner --ros-args -p episodes:=100``
 """
@@ -16,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from gdpsr_agent.ros.actions import EvaluateServer
 from gdpsr_agent.ros.episode_node import EpisodeNode
 from gdpsr_agent.ros.snapshot import snapshot_to_policy
 from gdpsr_agent.session import AgentSession, InstalledPolicy, Observed
@@ -58,8 +61,8 @@ class PolicyRunnerNode(EpisodeNode):
         self.p: dict[str, Any] = declare_validated(self, PARAMS, self._on_parameters)
         self.policy: InstalledPolicy | None = None
         self.rejected_snapshots = 0
-        self._returns: list[float] = []
-        self._successes = 0
+        self.returns: list[float] = []  # per finished episode, in order
+        self.succeeded: list[bool] = []
         self._done_logged = False
         self._result_pub = self.create_publisher(
             EvaluationResult, RESULT_TOPIC, itf.LATCHED_QOS, event_callbacks=itf.PUBLISHER_EVENTS
@@ -77,6 +80,7 @@ class PolicyRunnerNode(EpisodeNode):
         self._recent_snapshots = diag.RecentCount()
         self._recent_rejections = diag.RecentCount()
         self._diagnostics = diag.Diagnostics(self, "policy runner", self.diagnose)
+        self._evaluate_server = EvaluateServer(self)  # runner/evaluate: N episodes as a goal
         self.get_logger().info(f"runner ready: waiting for a policy on {itf.POLICY_TOPIC}")
 
     def on_sent(self, decision: Any, data: bytes, stamp_ns: int) -> None:
@@ -92,7 +96,7 @@ class PolicyRunnerNode(EpisodeNode):
         with self._lock:
             s, policy, halted = self.session, self.policy, self.halted
             rejected = dict(s.rejected) if s is not None else {}
-            episodes, successes = len(self._returns), self._successes
+            episodes, successes = len(self.returns), sum(self.succeeded)
             snapshots = self.rejected_snapshots
         rate = self._step_rate.update(self._actions_sent)
         recent_snapshots = self._recent_snapshots.update(snapshots)
@@ -120,6 +124,9 @@ class PolicyRunnerNode(EpisodeNode):
             self.p.update(changes)
             if self.session is not None and "episodes" in changes:
                 self.session.max_trajectories = int(changes["episodes"])
+                self.session.hold = False  # a new budget acts again (after a canceled goal)
+                self._done_logged = False
+                self.kick()
         return None
 
     def step_timeout(self) -> float:
@@ -177,8 +184,8 @@ class PolicyRunnerNode(EpisodeNode):
         t = result.completed
         if t is None:
             return
-        self._returns.append(float(t.rewards.sum()))
-        self._successes += int(t.terminal and t.rewards[-1] > 0)
+        self.returns.append(float(t.rewards.sum()))
+        self.succeeded.append(bool(t.terminal and t.rewards[-1] > 0))
         self._publish()
 
     def on_idle(self) -> None:
@@ -195,23 +202,32 @@ class PolicyRunnerNode(EpisodeNode):
         if self.p["exit_when_done"]:
             raise SystemExit(0)
 
-    def _publish(self) -> EvaluationResult:
+    def summary(self, first: int = 0, done: bool | None = None) -> EvaluationResult:
+        """The result of the episodes from the ``first``-th on (under the lock).
+
+        ``done``: the message's done flag (default: the session's budget is complete).
+        """
         s = self.session
-        n = len(self._returns)
-        lo, hi = wilson_interval(self._successes, n) if n else (0.0, 1.0)
+        returns, wins = self.returns[first:], self.succeeded[first:]
+        n, k = len(returns), int(sum(wins))
+        lo, hi = wilson_interval(k, n) if n else (0.0, 1.0)
         p = s.policy if s is not None else None
         msg = EvaluationResult(
             episodes=n,
-            successes=self._successes,
-            success_rate=self._successes / n if n else 0.0,
+            successes=k,
+            success_rate=k / n if n else 0.0,
             ci_low=float(lo),
             ci_high=float(hi),
-            mean_return=float(np.mean(self._returns)) if n else 0.0,
-            done=bool(s is not None and s.finished),
+            mean_return=float(np.mean(returns)) if n else 0.0,
+            done=bool(s is not None and s.finished) if done is None else bool(done),
             policy_iteration=p.iteration if p else 0,
             policy_trajectories=p.n_trajectories if p else 0,
         )
         msg.header.stamp = self.get_clock().now().to_msg()
+        return msg
+
+    def _publish(self) -> EvaluationResult:
+        msg = self.summary()
         self._result_pub.publish(msg)
         return msg
 

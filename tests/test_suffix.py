@@ -186,7 +186,11 @@ def test_sticky_ties_make_a_persistent_walk(tiny):
     def repeat_share(sticky):
         states = SuffixStates(model, None, sticky=sticky)
         trajectories = run_episodes(tiny, EpsilonGreedyPolicy(eps), states, 400, rng)
-        pairs = [(a, b) for t in trajectories for a, b in zip(t.actions[:-1], t.actions[1:])]
+        pairs = [
+            (a, b)
+            for t in trajectories
+            for a, b in zip(t.actions[:-1], t.actions[1:], strict=True)
+        ]
         return np.mean([a == b for a, b in pairs])
 
     # sticky: the previous action is the greedy one, kept with probability 1 - eps

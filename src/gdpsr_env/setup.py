@@ -13,6 +13,10 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
+        # The builtin worlds, for $(find-pkg-share gdpsr_env)/worlds/... paths (the package
+        # itself reads its package data).
+        ("share/" + package_name + "/worlds", sorted(glob(package_name + "/worlds/*"))),
+        ("share/" + package_name, ["LICENSE"]),
     ],
     install_requires=["setuptools"],
     zip_safe=False,

@@ -6,7 +6,9 @@
   <description>Messages and services of gdpsr: actions, observations, TPSR filter states, policy
     snapshots and learning status exchanged by the gdpsr environment and agent nodes.</description>
   <maintainer email="dev@gdpsr.invalid">gdpsr developers</maintainer>
-  <license>Apache-2.0</license>
+  <license file="LICENSE">Apache-2.0</license>
+  <!-- Not hosted yet: replace with the repository's address (as the maintainer e-mail). -->
+  <url type="website">https://gdpsr.invalid/</url>
 
   <buildtool_depend>ament_cmake</buildtool_depend>
   <buildtool_depend>rosidl_default_generators</buildtool_depend>

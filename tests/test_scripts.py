@@ -110,7 +110,7 @@ def _environ_if_exec(pid: int) -> dict[str, str] | None:
     return dict(item.decode().split("=", 1) for item in raw if b"=" in item)
 
 
-@pytest.mark.parametrize("script", ["run", "topic", "test"])
+@pytest.mark.parametrize("script", ["run", "topic", "test", "param", "service", "bag"])
 def test_every_entry_script_sources_env_sh(script):
     text = (ROOT / "scripts" / script).read_text()
     assert "env.sh" in text, f"scripts/{script} does not source scripts/env.sh"

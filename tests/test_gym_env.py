@@ -25,6 +25,7 @@ def test_passes_gymnasium_env_checker(world):
         ("gdpsr/World-v0", {"world": str(WORLDS_DIR / "psrtoolbox52.map")}, None),
         ("gdpsr/World-v0", {"world": str(WORLDS_DIR / "tiger.pomdp"), "max_steps": 7}, 2),
         ("gdpsr/GW25-v0", {"success_prob": 1.0, "max_steps": 20}, 25),
+        ("gdpsr/World-v0", {"world": "random:3"}, None),
     ],
 )
 def test_registered_ids_pass_check_env_with_render_checks_and_no_warning(env_id, kwargs, states):

@@ -11,7 +11,7 @@ the id, which imports it: ``gymnasium.make("gdpsr_env.gym_env:gdpsr/GW25-v0")``)
 ``gdpsr/GW25-v0``      the paper's 25-cell gridworld (step limit 11)
 ``gdpsr/GW47-v0``      the paper's 47-cell gridworld (step limit 11)
 ``gdpsr/Tiger-v0``     Cassandra's Tiger (``.pomdp``, step limit 100)
-``gdpsr/World-v0``     any world: ``world=`` a builtin name, a map or a ``.pomdp`` file
+``gdpsr/World-v0``     any world: ``world=`` a builtin name, ``random:SEED``, a map or a ``.pomdp``
 ``gdpsr/Ros-v0``       a live env node over ROS (:class:`gdpsr_env.ros.gym_client.RosPomdpEnv`)
 =====================  ==================================================================
 
@@ -30,14 +30,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from gdpsr_env.gridworld import GridMap, load_map
+from gdpsr_env.gridworld import GridMap
 from gdpsr_env.pomdp import POMDP, Simulator
-from gdpsr_env.worlds import load_world, world_path
+from gdpsr_env.worlds import load_world, world_map
 
 __all__ = ["ENV_IDS", "PomdpEnv", "register_envs", "render_text"]
 
-#: Suffixes of gridworld map files.
-_MAP_SUFFIXES = (".map", ".txt")
 #: Registered ids -> (entry point, default keyword arguments).
 ENV_IDS: dict[str, tuple[str, dict[str, Any]]] = {
     "gdpsr/GW25-v0": ("gdpsr_env.gym_env:PomdpEnv", {"world": "gw25"}),
@@ -105,8 +103,8 @@ class PomdpEnv(gym.Env):
     render_mode : {None, "ansi"}
         ``ansi``: :meth:`render` returns the frame as text (:func:`render_text`).
     grid : GridMap, optional
-        The map of a gridworld POMDP given as ``world`` (drawn by ``ansi``); read from the
-        file when ``world`` names a map.
+        The map of a gridworld POMDP given as ``world`` (drawn by ``ansi``); found by
+        :func:`~gdpsr_env.worlds.world_map` when ``world`` names one.
     **world_options
         Passed to :func:`~gdpsr_env.worlds.load_world` when ``world`` is a name or path.
 
@@ -133,8 +131,7 @@ class PomdpEnv(gym.Env):
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
         pomdp = world if isinstance(world, POMDP) else load_world(world, **world_options)
         if grid is None and not isinstance(world, POMDP):
-            if world_path(world).suffix.lower() in _MAP_SUFFIXES:
-                grid = load_map(world_path(world))
+            grid = world_map(world)  # None for a .pomdp world
         self.pomdp = pomdp
         self.grid = grid
         self.render_mode = render_mode

@@ -155,6 +155,27 @@ def declare_validated(
     return values
 
 
+#: Seconds a failure in the executor waits for a shutdown that a signal may have begun.
+SHUTDOWN_GRACE = 1.0
+
+
+def _shut_down_soon(rclpy: Any) -> bool:
+    """Whether the context is (or within :data:`SHUTDOWN_GRACE` s becomes) shut down.
+
+    rclpy's SIGINT/SIGTERM handler shuts the context down from another thread; a message the
+    executor is taking at that moment can fail to convert (a RuntimeError from the binding)
+    before ``rclpy.ok()`` turns false, which is a stop, not a fault of the node.
+    """
+    import time
+
+    deadline = time.monotonic() + SHUTDOWN_GRACE
+    while rclpy.ok():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
+    return True
+
+
 def run_node(
     node_factory: Callable[[], Node],
     args: list[str] | None = None,
@@ -187,9 +208,10 @@ def run_node(
             print(f"error: {exc}", file=sys.stderr)
             code = 2
     except Exception:
-        if rclpy.ok():
+        if not _shut_down_soon(rclpy):
             raise
-        # the context was shut down by SIGINT/SIGTERM while the node was being made: clean stop
+        # the context was shut down by SIGINT/SIGTERM while the node was being made, or while
+        # the executor was taking a message: a clean stop
     finally:
         if node is not None:
             close = getattr(node, "close", None)

@@ -42,11 +42,17 @@ def test_waits_are_logged_after_a_while_and_when_over():
     now[0] = 14.0
     w.waiting("env", "for env/describe", "info")
     assert len(lines) == 2 and lines[1][0] == "info"
+    now[0] = 15.0
+    w.waiting("env", "for an answer of env/describe")  # the same wait, another reason
+    assert len(lines) == 2 and w.active() == {"env": "for an answer of env/describe"}
+    now[0] = 24.5
+    w.waiting("env", "for an answer of env/describe")
+    assert len(lines) == 3 and "24 s: for an answer" in lines[-1][1]
     w.done("env")
     assert "no longer waiting" in lines[-1][1] and w.active() == {}
     w.waiting("policy", "for a policy")
     w.done("policy")  # never logged: its end is not either
-    assert len(lines) == 3
+    assert len(lines) == 4
 
 
 def test_env_and_agent_on_sim_time_learn_to_the_budget(nodes, ros_context):

@@ -112,7 +112,8 @@ class Waits:
     A node reports each of its waits by a key (``env``, ``policy``, ``clock``...) with a
     reason every time it finds itself waiting (:meth:`waiting`), and ends it when the wait is
     over (:meth:`done`). Nothing is logged for a wait shorter than ``after``; a longer one is
-    logged then and every ``period`` seconds, and its end is logged too.
+    logged then and every ``period`` seconds (with its latest reason: a reason that changes
+    back and forth is not a new line each time), and its end is logged too.
 
     Parameters
     ----------
@@ -159,8 +160,9 @@ class Waits:
         """Note that the node waits for ``key`` because of ``reason`` (logged when long)."""
         now = self._clock()
         w = self._waits.get(key)
-        if w is None or w[0] != reason:
-            w = self._waits[key] = [reason, now if w is None else w[1], None]
+        if w is None:
+            w = self._waits[key] = [reason, now, None]
+        w[0] = reason  # a wait whose reason changes goes on: said at the next line's time
         since, logged = w[1], w[2]
         if now - since < self.after:
             return

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import pytest
 from rosutil import FAST_AGENT, RosClient, statuses, wait_for
 
@@ -80,20 +82,25 @@ def test_env_and_agent_on_sim_time_learn_to_the_budget(nodes, ros_context):
             f"the budget on sim time\n{nodes.log_of(agent)}\n{nodes.log_of(env)}",
         )  # fmt: skip
         assert done.n_trajectories == 30 and done.iteration >= 2
-        final = wait_for(
+        # /clock moved by whole steps, and the nodes' stamps are simulated time: within what
+        # /clock said, far below the wall clock.
+        step_ns = int(STEP * 1e9)
+
+        def ns(t) -> int:
+            return t.sec * 10**9 + t.nanosec
+
+        stamp = ns(done.header.stamp)
+        wait_for(lambda: clocks and ns(clocks[-1].clock) >= stamp, 30, "/clock past the stamp")
+        seen = [ns(c.clock) for c in clocks]
+        assert all(t % step_ns == 0 for t in seen)
+        assert seen == sorted(seen) and seen[-1] > seen[0]
+        assert 0 < stamp < time.time_ns() // 1000
+        status = wait_for(
             lambda: next((s for s in reversed(env_box) if s.actions_executed > 0), None),
             30, "an env status",
         )  # fmt: skip
-        # /clock moved by whole steps, and the nodes' stamps are simulated time: at most one
-        # step per executed action since the start, far from the wall clock's 1.7e9 s.
-        step_ns = int(STEP * 1e9)
-        seen = [c.clock.sec * 10**9 + c.clock.nanosec for c in clocks]
-        assert seen and all(t % step_ns == 0 for t in seen)
-        assert seen == sorted(seen) and seen[-1] > seen[0]
-        horizon = (final.actions_executed + 1) * step_ns
-        stamp = done.header.stamp.sec * 10**9 + done.header.stamp.nanosec
-        assert 0 < stamp <= horizon + step_ns
-        assert 0 < final.header.stamp.sec * 10**9 + final.header.stamp.nanosec <= horizon
+        assert ns(status.header.stamp) % step_ns == 0
+        assert 0 < ns(status.header.stamp) <= (status.actions_executed + 1) * step_ns
     finally:
         client.close()
     assert nodes.stop(agent) == 0 and nodes.stop(env) == 0

@@ -13,8 +13,11 @@ that makes the chunk survive a power loss too runs in a background thread (it wa
 cost of recording, paid before the agent's next action); ``metadata.yaml`` is only written
 after everything it counts is fsynced, so a power loss costs the trajectories whose sync was in
 flight (typically none or one) and never makes the bag look truncated. The file of a
-recorder that crashed has no MCAP summary or footer; the next :class:`BagWriter` on the bag
-checks it and rewrites it complete (temporary file + rename) before adding its own file.
+recorder that crashed has no MCAP summary or footer (readers that start from the footer, such
+as ``rosbags``, refuse it); the next :class:`BagWriter` on the bag checks it and rewrites it
+complete (temporary file + rename) before adding its own file, and
+:func:`gdpsr_agent.recorder.recover_bag` (``scripts/bag recover DIR``) does the same without
+adding one.
 ``metadata.yaml`` (replaced atomically: temporary file + rename) records the counts and how
 many bytes of each file were committed; it is rewritten when a writer opens and closes and,
 while recording, at most every :data:`gdpsr_agent.recorder.METADATA_INTERVAL` seconds
@@ -375,13 +378,15 @@ def _scan_file(path: Path, committed: int, must_be_finished: bool) -> tuple[list
     if not path.is_file():
         raise BagError(f"bag file missing: {path}")
     data = path.read_bytes()
-    if len(data) < committed:
-        raise BagError(
-            f"{path} is truncated: {len(data)} bytes, {committed} were committed; refusing it"
-        )
     if data[:8] != _MAGIC:
         raise BagError(f"{path} is not an MCAP file (bad magic)")
     finished = len(data) >= 16 and data[-8:] == _MAGIC
+    # A crashed recorder's file completed by a recovery (recorder.recover_bag) is smaller than
+    # its committed size until metadata.yaml is rewritten; it is read to its footer instead.
+    if len(data) < committed and (must_be_finished or not finished):
+        raise BagError(
+            f"{path} is truncated: {len(data)} bytes, {committed} were committed; refusing it"
+        )
     if must_be_finished and not finished:
         raise BagError(f"{path} was finished but has lost its footer (truncated); refusing it")
     schemas: dict[int, Schema] = {}

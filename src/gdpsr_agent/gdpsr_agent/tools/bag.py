@@ -1,16 +1,29 @@
-"""Bag inspection: ``scripts/bag info DIR`` says what a rosbag2 folder holds (``ros2 bag info``).
+"""Bag tools: ``scripts/bag info DIR`` (what a bag holds) and ``recover DIR`` (after a crash).
 
-Reads ``metadata.yaml`` (any rosbag2 version: QoS lists or text) and the MCAP files themselves:
-the counts and times come from each file's summary, or from its messages when the file has
-none (a recorder that crashed), so they are what the files hold even when the metadata lags.
-Printed as ``ros2 bag info`` does: files, size, storage, duration, start, end, messages, and
-one line per topic with its type, count, serialization format and offered QoS. No ROS needed.
+``info`` says what a rosbag2 folder holds, as ``ros2 bag info`` does: files, size, storage,
+duration, start, end, messages, and one line per topic with its type, count, serialization
+format and offered QoS. It reads ``metadata.yaml`` (any rosbag2 version: QoS lists or text) and
+the MCAP files themselves: the counts and times come from each file's summary, or from its
+messages when the file has none (a recorder that crashed), so they are what the files hold
+even when the metadata lags. No ROS needed.
+
+``recover``: a recorder killed mid-run (SIGKILL, power loss, OOM) leaves its MCAP file without
+summary and footer. gdpsr's own reader (:func:`gdpsr_agent.recording.read_bag`) and a resumed
+agent take such a bag as it is, but readers that start from the footer (``rosbags``'
+AnyReader, ``ros2 bag info``/``play``) refuse it. ``recover`` rewrites each such file complete,
+keeping every committed trajectory and every message of the file's complete chunks, and
+rewrites ``metadata.yaml`` with the counts of what the bag then holds (see
+:func:`gdpsr_agent.recorder.recover_bag`). The original file is replaced only once its
+complete copy is on disk and reads back; a damaged bag is refused and left untouched.
 
 Usage (``scripts/bag`` sources scripts/env.sh first)::
 
-    scripts/bag info runs/<stamp>/bag
+    scripts/bag info runs/<stamp>/bag               # topics, counts, duration, QoS
+    scripts/bag recover runs/<stamp>/bag            # complete it in place
+    scripts/bag recover --dry-run runs/<stamp>/bag  # say what would be done, write nothing
 
-Exit status: 0 done, 1 not a readable bag (the reason on stderr), 2 usage.
+Exit status: 0 done (recovered or already complete), 1 refused or not a readable bag (the
+reason on stderr), 2 usage.
 """
 
 from __future__ import annotations
@@ -25,6 +38,7 @@ from typing import Any
 
 import yaml
 
+from gdpsr_agent.recorder import recover_bag
 from gdpsr_agent.recording import BagError, QosDict, parse_qos_profiles
 
 
@@ -203,16 +217,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     info = sub.add_parser("info", help="files, duration, messages, topics with counts and QoS")
     info.add_argument("bags", nargs="+", metavar="DIR", help="bag folder(s)")
+    rec = sub.add_parser(
+        "recover",
+        help="complete the MCAP files a crashed recorder left (summary, footer, counts)",
+    )
+    rec.add_argument("bags", nargs="+", metavar="DIR", help="bag folder(s)")
+    rec.add_argument("--dry-run", action="store_true", help="check and report; write nothing")
+    rec.add_argument(
+        "--no-fsync", action="store_true", help="do not fsync the rewritten files (faster)"
+    )
     args = parser.parse_args(argv)
     status = 0
-    for i, path in enumerate(args.bags):
+    for i, bag in enumerate(args.bags):
         try:
-            text = format_info(bag_info(path))
+            if args.command == "info":
+                text = ("\n" if i else "") + format_info(bag_info(bag))
+            else:
+                text = str(recover_bag(bag, dry_run=args.dry_run, fsync=not args.no_fsync))
         except (BagError, OSError) as exc:
-            print(f"scripts/bag info: {exc}", file=sys.stderr)
+            print(f"scripts/bag {args.command}: {exc}", file=sys.stderr)
             status = 1
             continue
-        print(("\n" if i else "") + text)
+        print(text)
     return status
 
 

@@ -9,13 +9,15 @@ the ``Observation`` that answers it. The spaces come from ``env/describe``, as i
 The client owns an rclpy context, a node and a single-threaded executor spun by a thread of its
 own, so it works next to other rclpy users in the process; :meth:`close` ends them (twice is
 fine). The env node's random generator is its own (its ``seed`` parameter): a seed given to
-``reset`` seeds only ``np_random``, and the id is registered as non-deterministic. Nothing else
-may act in the env node at the same time (an agent would take turns from it: the node rejects
-and counts out-of-turn actions).
+``reset`` seeds only ``np_random``, and the id is registered as non-deterministic. The client
+is an agent of the env contract: its id goes in its actions' ``header.frame_id`` and its
+describe/reset requests, and it takes only observations carrying the env's id. An env serves
+one agent at a time: while another agent acts in it, ``reset`` raises with the env's reason.
 """
 
 from __future__ import annotations
 
+import secrets
 import threading
 import time
 from typing import Any
@@ -25,7 +27,11 @@ from gymnasium import spaces
 
 from gdpsr_env.ros import interface as itf
 
-__all__ = ["RosPomdpEnv"]
+__all__ = ["PROCESS_AGENT_ID", "RosPomdpEnv"]
+
+#: The agent id of every client of this process that is given none: instances made one after
+#: another (``check_env`` makes several) are one agent to the env node, not rivals.
+PROCESS_AGENT_ID = f"gym-{secrets.token_hex(6)}"
 
 
 class RosPomdpEnv(gym.Env):
@@ -44,6 +50,8 @@ class RosPomdpEnv(gym.Env):
         Name of the client's node.
     args : list of str, optional
         ROS arguments of the client's context (``["--ros-args", ...]``).
+    agent_id : str, optional
+        The client's id towards the env node (default :data:`PROCESS_AGENT_ID`).
 
     """
 
@@ -56,6 +64,7 @@ class RosPomdpEnv(gym.Env):
         render_mode: str | None = None,
         node_name: str = "gdpsr_gym_client",
         args: list[str] | None = None,
+        agent_id: str | None = None,
     ) -> None:
         import rclpy
         from rclpy.context import Context
@@ -74,6 +83,7 @@ class RosPomdpEnv(gym.Env):
         self._context = Context()
         rclpy.init(args=args, context=self._context)
         self._closed = False
+        self.agent_id = agent_id or PROCESS_AGENT_ID
         try:
             self.node = Node(node_name, namespace=namespace or "", context=self._context)
             self._executor = SingleThreadedExecutor(context=self._context)
@@ -88,11 +98,12 @@ class RosPomdpEnv(gym.Env):
             self._reset = self.node.create_client(Reset, itf.RESET_SERVICE)
             self._thread = threading.Thread(target=self._spin, name="gdpsr-gym", daemon=True)
             self._thread.start()
-            d = self._call(self._describe, DescribeEnv.Request())
+            d = self._call(self._describe, DescribeEnv.Request(agent_id=self.agent_id))
         except BaseException:
             self.close()
             raise
         self.world = d.world
+        self.env_id = str(getattr(d, "env_id", ""))
         self.max_steps = int(d.max_steps)
         self.action_names = tuple(d.action_names)
         self.observation_names = tuple(d.observation_names)
@@ -114,6 +125,8 @@ class RosPomdpEnv(gym.Env):
             pass
 
     def _on_observation(self, msg: Any) -> None:
+        if self.__dict__.get("env_id") and msg.header.frame_id != self.env_id:
+            return  # another publisher's (a second simulator, a replay): not this env's answer
         with self._cond:
             self._inbox.append(msg)
             self._cond.notify_all()
@@ -157,7 +170,7 @@ class RosPomdpEnv(gym.Env):
         self._wait(
             "the env's observation publisher", lambda: self.node.count_publishers(observation)
         )
-        r = self._call(self._reset, self._Reset.Request())
+        r = self._call(self._reset, self._Reset.Request(agent_id=self.agent_id))
         if not r.success:
             raise RuntimeError(f"env/reset refused: {r.message}")
         with self._cond:
@@ -177,7 +190,9 @@ class RosPomdpEnv(gym.Env):
         a = int(action)
         self._step += 1
         episode, step = self._episode, self._step
-        self._pub.publish(self._Action(episode_id=episode, step=step, action=a))
+        msg = self._Action(episode_id=episode, step=step, action=a)
+        msg.header.frame_id = self.agent_id
+        self._pub.publish(msg)
 
         def answer() -> Any:
             with self._cond:

@@ -14,6 +14,8 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterable
 
+import numpy as np
+
 from gdpsr_agent.lab.registry import (
     ExperimentSpec,
     MethodFn,
@@ -38,9 +40,11 @@ def execute_task(task: RunTask) -> RunResult:
     world = load_problem(task.world)
     options = {"epsilon": task.epsilon, **task.options}
     marks: list[float] = []
+    learning: list[float] = []
     import_trees()  # once per process: the run's time is the run's
     t0 = time.perf_counter()
     options["_clock"] = (t0, marks)
+    options["_learning"] = learning
     with limit_blas_threads(1):
         points = fn(world, task.budget, task.eval_every, run_seed(task.seed, task.run), options)
     seconds = time.perf_counter() - t0
@@ -56,6 +60,7 @@ def execute_task(task: RunTask) -> RunResult:
         points,
         [float(m) for m in marks],
         seconds,
+        [float(v) for v in learning] if learning and len(learning) == len(points) else None,
     )
 
 
@@ -63,79 +68,115 @@ def execute_task(task: RunTask) -> RunResult:
 _LEARNER_DEFAULTS: dict = {}
 
 
-def _learning_method(mode: str) -> MethodFn:
-    def method(world, budget, eval_every, seed, options):
+#: Option ``learning_time``: regular runs time their learn-and-plan from scratch only at the
+#: evaluations where the success first reaches a new multiple of this (the level grid of
+#: :mod:`gdpsr_agent.lab.runtime`); elsewhere their learning seconds are NaN.
+LEVEL_STEP = 0.1
+
+
+def learning_seconds(
+    learner, mode: str, timing: tuple[float, float], from_scratch: bool = True
+) -> float:
+    """Seconds of learning work behind the policy evaluated now (option ``learning_time``).
+
+    Parameters
+    ----------
+    learner : GoalDirectedLearner or SuffixLearner
+        The run's learner, just planned for the evaluation.
+    mode : {"adaptive", "regular"}
+        The method.
+    timing : (float, float)
+        ``run_learning``'s cumulative ``(sampling, learning)`` seconds at this evaluation.
+    from_scratch : bool, default=True
+        Regular only: whether to time the learn-and-plan from scratch (NaN if not).
+
+    Returns
+    -------
+    float
+        Adaptive: sampling plus every relearn and replan so far (the learning loop as it ran).
+        Regular: sampling plus one learn-and-plan from scratch on all the trajectories so
+        far, timed here on a fresh learner with the same parameters (the paper's regular
+        approach learns the model once, then plans); the run itself, which updates its
+        model at every evaluation, goes on untouched.
+
+    """
+    sampling, learning = timing
+    if mode != "regular":
+        return float(sampling + learning)
+    if not from_scratch:
+        return float("nan")
+    fresh = type(learner)(**learner.get_params())
+    t0 = time.perf_counter()
+    fresh.fit(list(learner.trajectories_))
+    return float(sampling + time.perf_counter() - t0)
+
+
+def _make_learner(kind: str, mode: str, world, options: dict):
+    """The learner of a built-in method: ``kind`` "tpsr" (the paper's) or "suffix"."""
+    eps = options.get("epsilon")
+    if kind == "tpsr":
         from gdpsr_agent.learner import GoalDirectedLearner
-        from gdpsr_agent.loop import run_learning
 
         kwargs = {**_LEARNER_DEFAULTS, **options.get("learner", {})}
-        eps = options.get("epsilon")
-        if eps is not None:
-            kwargs["epsilon"] = float(eps)
-        learner = GoalDirectedLearner(world.n_actions, world.n_observations, mode=mode, **kwargs)
-        clock = options.get("_clock")
-
-        def callback(_learner, _n, success):
-            if clock is not None and success is not None:
-                clock[1].append(time.perf_counter() - clock[0])
-
-        return run_learning(
-            world,
-            learner,
-            int(budget),
-            int(eval_every),
-            first_batch=int(options.get("first_batch", 100)),
-            batch=int(options.get("batch", 10)),
-            seed=seed,
-            callback=callback,
-            n_eval=int(options.get("n_eval", 100)),
-        )
-
-    method.__name__ = method.__qualname__ = f"_{mode}_method"
-    return method
-
-
-_adaptive_method = _learning_method("adaptive")
-_regular_method = _learning_method("regular")
-register_method("adaptive", _adaptive_method)
-register_method("regular", _regular_method, uses_epsilon=False)
-
-
-def _suffix_learning_method(mode: str) -> MethodFn:
-    def method(world, budget, eval_every, seed, options):
-        from gdpsr_agent.loop import run_learning
+        cls = GoalDirectedLearner
+    else:
         from gdpsr_agent.suffix_learner import SuffixLearner
 
         kwargs = dict(options.get("suffix", {}))
-        eps = options.get("epsilon")
-        if eps is not None:
-            kwargs["epsilon"] = float(eps)
-        learner = SuffixLearner(world.n_actions, world.n_observations, mode=mode, **kwargs)
+        cls = SuffixLearner
+    if eps is not None:
+        kwargs["epsilon"] = float(eps)
+    return cls(world.n_actions, world.n_observations, mode=mode, **kwargs)
+
+
+def _learning_method(kind: str, mode: str, name: str) -> MethodFn:
+    def method(world, budget, eval_every, seed, options):
+        from gdpsr_agent.loop import run_learning
+
+        learner = _make_learner(kind, mode, world, options)
         clock = options.get("_clock")
+        timed = bool(options.get("learning_time")) and "_learning" in options
+        timings: list = []
+        best = [0]  # the highest multiple of LEVEL_STEP reached so far
 
         def callback(_learner, _n, success):
-            if clock is not None and success is not None:
+            if success is None:
+                return
+            if timed:
+                level = int(np.floor(success / LEVEL_STEP + 1e-9))
+                new = level > best[0]
+                best[0] = max(best[0], level)
+                options["_learning"].append(learning_seconds(learner, mode, timings[-1], new))
+            if clock is not None:
                 clock[1].append(time.perf_counter() - clock[0])
 
-        # replanning is cheap: the first batch is one ordinary batch, not the paper's 100
+        # the paper's first batch is 100; replanning the suffix model is cheap, so its first
+        # batch is one ordinary batch
+        first = 100 if kind == "tpsr" else int(options.get("batch", 10))
         return run_learning(
             world,
             learner,
             int(budget),
             int(eval_every),
-            first_batch=int(options.get("first_batch", options.get("batch", 10))),
+            first_batch=int(options.get("first_batch", first)),
             batch=int(options.get("batch", 10)),
             seed=seed,
             callback=callback,
             n_eval=int(options.get("n_eval", 100)),
+            timings=timings if timed else None,
         )
 
-    method.__name__ = method.__qualname__ = f"_suffix_{mode}_method"
+    # worker processes find the method by this name (the module-level variable below)
+    method.__name__ = method.__qualname__ = name
     return method
 
 
-_suffix_method = _suffix_learning_method("adaptive")
-_suffix_regular_method = _suffix_learning_method("regular")
+_adaptive_method = _learning_method("tpsr", "adaptive", "_adaptive_method")
+_regular_method = _learning_method("tpsr", "regular", "_regular_method")
+_suffix_method = _learning_method("suffix", "adaptive", "_suffix_method")
+_suffix_regular_method = _learning_method("suffix", "regular", "_suffix_regular_method")
+register_method("adaptive", _adaptive_method)
+register_method("regular", _regular_method, uses_epsilon=False)
 register_method("suffix", _suffix_method)
 register_method("suffix-regular", _suffix_regular_method, uses_epsilon=False)
 

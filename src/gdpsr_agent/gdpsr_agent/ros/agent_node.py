@@ -9,7 +9,9 @@ the single-threaded executor): every N_i completed trajectories (100, then 10) i
 policy are swapped in atomically between episodes and published as a latched
 :class:`PolicySnapshot`, with a latched :class:`LearningStatus`. Services ``agent/save`` and
 ``agent/load`` write and read checkpoints (``.npz`` + ``.json``, loaded with
-``allow_pickle=False``).
+``allow_pickle=False``). The ``agent/learn`` action (``gdpsr_msgs/action/Learn``) runs a budget
+of trajectories as a goal, with feedback, cancel (stop after the episode, save) and a result
+(:mod:`gdpsr_agent.ros.actions`).
 
 Run: ``scripts/run gdpsr_agent agent_node --ros-args -p mode:=adaptive -p epsilon:=0.2``
 """
@@ -31,6 +33,7 @@ from gdpsr_agent.recorder import BagWriter, trajectory_messages
 from gdpsr_agent.recording import ACTION_TYPE, OBSERVATION_TYPE, QosDict, qos_profile
 from gdpsr_agent.resume import merged, plan_resume
 from gdpsr_agent.ros import markers
+from gdpsr_agent.ros.actions import LearnServer
 from gdpsr_agent.ros.episode_node import EpisodeNode
 from gdpsr_agent.ros.markers import EpisodeMarkers
 from gdpsr_agent.ros.snapshot import policy_to_snapshot
@@ -38,6 +41,7 @@ from gdpsr_agent.session import AgentSession, InstalledPolicy, Observed
 from gdpsr_agent.tpsr import SVD_UPDATES
 from gdpsr_env.ros import diagnostics as diag
 from gdpsr_env.ros import interface as itf
+from gdpsr_env.ros.clock import steady_timer
 from gdpsr_env.ros.params import ParamSpec, declare_validated, in_range, one_of, run_node
 from gdpsr_msgs.msg import EnvStatus, LearningStatus, PolicySnapshot
 from gdpsr_msgs.srv import DescribeEnv, LoadModel, SaveModel
@@ -317,7 +321,7 @@ class AgentNode(EpisodeNode):
             target=self._learn_loop, name="gdpsr-learning", daemon=True
         )
         self._learner_thread.start()
-        self.create_timer(STATUS_MIN_INTERVAL / 2, self._on_status_timer)
+        steady_timer(self, STATUS_MIN_INTERVAL / 2, self._on_status_timer)
         self._publish_status()
         self._step_rate = diag.Rate()
         self._recent_rejections = diag.RecentCount()
@@ -330,6 +334,7 @@ class AgentNode(EpisodeNode):
             f"agent ready: mode={self.p['mode']} epsilon={self.p['epsilon']} "
             f"rank={self.p['rank']} seed={self.p['seed']}; waiting for {itf.DESCRIBE_SERVICE}"
         )
+        self._learn_server = LearnServer(self)  # agent/learn: start, watch, stop a budget
         self._markers = EpisodeMarkers(self)  # agent/markers behind publish_markers (default off)
         # The bag also carries the statuses (and, with publish_markers, the visual topics), so a
         # recorded run replays in scripts/watch --bag, Foxglove or RViz.
@@ -450,6 +455,7 @@ class AgentNode(EpisodeNode):
                     s.set_eval_every(int(self.p["eval_every"]))
                 if "max_trajectories" in changes:
                     self._announced_done = False
+                    s.hold = False  # a new budget acts again (after a canceled Learn goal)
         self.get_logger().info(f"parameters changed: {changes}")
         return None
 
@@ -513,6 +519,15 @@ class AgentNode(EpisodeNode):
         """Forget the dropped episode's messages; publish the dropped-episode counter."""
         self._recording = None
         self._publish_status()
+
+    def idle_reason(self) -> str | None:
+        """With sync_learning: waiting for the due batch's relearn/replan."""
+        s = self.session
+        if s is None or s.finished or 0 < s.max_trajectories <= s.n_trajectories:
+            return None
+        if s.sync and (s.learning or s.batch_due()):
+            return "for the relearn/replan of the due batch (sync_learning)"
+        return None
 
     def on_idle(self) -> None:
         """Announce the end of the budget once."""

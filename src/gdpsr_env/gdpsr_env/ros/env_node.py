@@ -325,7 +325,9 @@ class EnvNode(Node):
         new = agent_id not in self._named_agents and len(self._named_agents) < MAX_NAMED_AGENTS
         if new:
             self._named_agents.add(agent_id)
-        if new or self._warn.due("foreign_agent"):
+        # one throttle per kind of refusal: a flood of foreign actions must not hide that a
+        # second agent tried to join
+        if new or self._warn.due(f"foreign_agent:{what}"):
             self.get_logger().warning(
                 f"refused {what} of agent {agent_id!r}: this env serves agent {serving!r} (one "
                 f"agent per env; another may take over once it has been silent for "

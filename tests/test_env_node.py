@@ -98,7 +98,8 @@ def test_env_node_serves_episodes_goal_changes_and_rejections(nodes, ros_context
         assert not bad.successful and "3 actions and 2 observations" in bad.reason
         d = client.call(DescribeEnv, "env/describe", DescribeEnv.Request())
         assert (d.world, d.n_actions, d.n_observations, d.max_steps) == ("gw25", 4, 16, 11)
-        st = env.status(lambda s: s.step == 2)
+        # episode 5's step 2: an older status of another episode at step 2 must not match
+        st = env.status(lambda s: s.episode_id == 5 and s.step == 2)
         assert (st.world, st.goal_row, st.goal_col) == ("gw25", 1, 3)
         assert env.step(5, 3, N).step == 3
     finally:

@@ -73,6 +73,9 @@ def test_env_and_agent_on_sim_time_learn_to_the_budget(nodes, ros_context):
             "gdpsr_env", "env_node", "--ros-args", "-p", "seed:=5", "-p", "use_sim_time:=true",
             "-p", "publish_clock:=true", "-p", f"clock_step:={STEP}",
         )  # fmt: skip
+        # the idle env publishes /clock once a second: once one has arrived, this client hears
+        # every /clock of the run (a late match would miss a run that ends within a second)
+        wait_for(lambda: clocks, 60, f"a first /clock\n{nodes.log_of(env)}")
         agent = nodes.start(
             "gdpsr_agent", "agent_node", "--ros-args", *FAST_AGENT, "-p", "use_sim_time:=true",
             "-p", "max_trajectories:=30",

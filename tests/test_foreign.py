@@ -44,7 +44,7 @@ def test_junk_at_full_speed_and_a_second_agent_cost_the_agent_nothing(nodes, ros
         )
         # The junk peer: its own process, tracked (and ended) by its pid.
         junk = subprocess.Popen(
-            [sys.executable, "-m", "gdpsr_agent.lab.junk_peer", str(JUNK)],
+            [sys.executable, "-m", "gdpsr_agent.ros.junk_peer", str(JUNK)],
             stdout=subprocess.PIPE, text=True,
         )  # fmt: skip
         out, _ = junk.communicate(timeout=240)

@@ -1,7 +1,7 @@
 """Section ``junk``: env <-> agent steps per second with and without junk on the topics.
 
 The env and agent nodes act at random (regular mode, nothing learned in the window) while
-:mod:`gdpsr_agent.lab.junk_peer` sends ``--junk-messages`` junk Observations and as many junk
+:mod:`gdpsr_agent.ros.junk_peer` sends ``--junk-messages`` junk Observations and as many junk
 Actions as fast as DDS takes them; the agent's dropped episodes and both nodes' counts of the
 junk are read from their statuses.
 """
@@ -78,7 +78,7 @@ def bench_junk(args) -> dict:
         before = watcher.latest()
         say(f"[junk] {n} junk observations and {n} junk actions, as fast as they go ...")
         out = subprocess.run(
-            [sys.executable, "-m", "gdpsr_agent.lab.junk_peer", str(n), "--seed", str(args.seed)],
+            [sys.executable, "-m", "gdpsr_agent.ros.junk_peer", str(n), "--seed", str(args.seed)],
             capture_output=True, text=True, timeout=600, check=True,
         ).stdout  # fmt: skip
         t_done = time.time()
@@ -134,7 +134,7 @@ def report(res: dict, args) -> str:
         "## Junk on the lockstep topics",
         "",
         "The env and agent nodes step at random over DDS on loopback while a foreign node "
-        "(`python -m gdpsr_agent.lab.junk_peer`) sends junk `Observation`s and `Action`s as "
+        "(`python -m gdpsr_agent.ros.junk_peer`) sends junk `Observation`s and `Action`s as "
         "fast as DDS takes them (reliable, keep-all writers: none is lost on its side): "
         "random episodes, steps and sender ids, NaN/inf rewards, out-of-range codes. The nodes' "
         "readers keep every sample (keep-all), so the junk delays their peer's messages but "

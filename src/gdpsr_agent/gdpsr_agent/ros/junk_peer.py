@@ -1,6 +1,6 @@
 """A foreign publisher: junk on the lockstep topics, at full speed (tests, ``scripts/bench``).
 
-Usage: ``python -m gdpsr_agent.lab.junk_peer N [--seed S]``. Waits until the env's action
+Usage: ``python -m gdpsr_agent.ros.junk_peer N [--seed S]``. Waits until the env's action
 reader and the agent's observation reader are matched, then publishes N junk ``Observation``s on
 ``observation`` and N junk ``Action``s on ``action`` (interleaved, as fast as it can): random
 episode ids and steps (some the current ones), NaN/inf/huge rewards, out-of-range codes, and
@@ -37,7 +37,7 @@ JUNK_QOS = QoSProfile(
 
 def main() -> None:
     """Entry point (see the module docstring)."""
-    parser = argparse.ArgumentParser(prog="python -m gdpsr_agent.lab.junk_peer")
+    parser = argparse.ArgumentParser(prog="python -m gdpsr_agent.ros.junk_peer")
     parser.add_argument("n", type=int)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()

@@ -23,7 +23,6 @@ import sys
 import time
 from typing import Any
 
-import rclpy
 import yaml
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import (
@@ -32,11 +31,10 @@ from rcl_interfaces.srv import (
     ListParameters,
     SetParameters,
 )
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 
-from gdpsr_env.ros.topic_cli import _spin_until
+from gdpsr_env.ros.topic_cli import _spin_until, run_verb
 
 #: Seconds to wait for the node's parameter services (discovery on localhost).
 SERVICE_WAIT = 10.0
@@ -194,19 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run one verb (exit status: see the module's docstring)."""
     args = build_parser().parse_args(argv)
     args.node = node_name(args.node)
-    rclpy.init()
-    node = rclpy.create_node("gdpsr_param_cli", start_parameter_services=False)
-    try:
-        return args.func(node, args)
-    except NoSuchNodeError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 3
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    finally:
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    return run_verb(args, "gdpsr_param_cli", {NoSuchNodeError: 3})
 
 
 if __name__ == "__main__":

@@ -23,12 +23,10 @@ import sys
 import time
 from typing import Any
 
-import rclpy
 import yaml
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from gdpsr_env.ros.topic_cli import DISCOVERY_WAIT, _spin_until, message_to_plain
+from gdpsr_env.ros.topic_cli import DISCOVERY_WAIT, _spin_until, message_to_plain, run_verb
 
 #: Seconds to wait for the service to appear, and then for its answer.
 SERVICE_WAIT = 10.0
@@ -133,20 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one verb (exit status: see the module's docstring)."""
-    args = build_parser().parse_args(argv)
-    rclpy.init()
-    node = rclpy.create_node("gdpsr_service_cli", start_parameter_services=False)
-    try:
-        return args.func(node, args)
-    except UsageError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    finally:
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    return run_verb(build_parser().parse_args(argv), "gdpsr_service_cli", {UsageError: 2})
 
 
 if __name__ == "__main__":

@@ -230,22 +230,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run one verb; exit 0 on success, 1 when nothing was found, 0 on Ctrl-C."""
-    args = build_parser().parse_args(argv)
+def run_verb(args: argparse.Namespace, node_name: str, errors: dict[type, int]) -> int:
+    """Run ``args.func(node, args)`` on a fresh node; the stand-ins' common ``main`` body.
+
+    An exception of a type in ``errors`` prints ``error: ...`` and returns its exit status;
+    Ctrl-C returns 0. The node and the context are always released.
+    """
     rclpy.init()
-    node = rclpy.create_node("gdpsr_topic_cli", start_parameter_services=False)
+    node = rclpy.create_node(node_name, start_parameter_services=False)
     try:
         return args.func(node, args)
-    except LookupError as exc:
+    except tuple(errors) as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 1
+        return next(code for kind, code in errors.items() if isinstance(exc, kind))
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
     finally:
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one verb; exit 0 on success, 1 when nothing was found, 0 on Ctrl-C."""
+    return run_verb(build_parser().parse_args(argv), "gdpsr_topic_cli", {LookupError: 1})
 
 
 if __name__ == "__main__":

@@ -13,9 +13,12 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN = ROOT / "scripts" / "run"
-#: Agent parameters of small but real learning runs: 20 trajectories, then batches of 10.
-FAST_AGENT = ["-p", "first_batch:=20", "-p", "batch:=10", "-p", "fqi_iterations:=10",
-              "-p", "grow_iterations:=3", "-p", "eval_every:=0", "-p", "seed:=5"]  # fmt: skip
+#: Agent parameters of small but real learning runs of the paper's learner (whose status,
+#: snapshot and checkpoint hold the most to check): 20 trajectories, then batches of 10. The
+#: default learner through the nodes: tests/test_default_learner.py.
+FAST_AGENT = ["-p", "preset:=paper", "-p", "first_batch:=20", "-p", "batch:=10",
+              "-p", "fqi_iterations:=10", "-p", "grow_iterations:=3", "-p", "eval_every:=0",
+              "-p", "seed:=5"]  # fmt: skip
 
 
 def ros_available() -> tuple[bool, str]:

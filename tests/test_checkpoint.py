@@ -8,7 +8,8 @@ import pytest
 from gdpsr_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from gdpsr_agent.fqi import q_values_flat
 from gdpsr_agent.learner import GoalDirectedLearner
-from gdpsr_agent.session import InstalledPolicy
+from gdpsr_agent.session import TPSRPolicy
+from gdpsr_agent.suffix_learner import SuffixLearner
 from gdpsr_env.worlds import load_world
 
 
@@ -115,7 +116,7 @@ def test_snapshot_through_serialization_predicts_what_sklearn_predicts(trained):
     from gdpsr_msgs.msg import PolicySnapshot
 
     _world, learner, _t = trained
-    policy = InstalledPolicy(learner.model_, learner.q_, learner.n_plans_, learner.n_trajectories_)
+    policy = TPSRPolicy(learner.model_, learner.q_, learner.n_plans_, learner.n_trajectories_)
     wire = serialize_message(policy_to_snapshot(policy, 0.95))
     back = snapshot_to_policy(deserialize_message(wire, PolicySnapshot))
     s = states_of(learner)
@@ -131,4 +132,94 @@ def test_snapshot_through_serialization_predicts_what_sklearn_predicts(trained):
     bad = policy_to_snapshot(policy, 0.95)
     bad.children_left = [10**9] * len(bad.children_left)
     with pytest.raises(ValueError):
+        snapshot_to_policy(bad)
+
+
+# ---------------------------------------------------------------------------- suffix learner
+@pytest.fixture(scope="module")
+def suffix_trained():
+    world = load_world("gw25")
+    learner = SuffixLearner(4, 16, random_state=3)
+    rng = np.random.default_rng(4)
+    learner.partial_fit(learner.sample(world, 30, rng))
+    learner.partial_fit(learner.sample(world, 10, rng))
+    extra = learner.sample(world, 5, rng)  # completed but not learned yet
+    return world, learner, learner.trajectories_ + extra
+
+
+def test_suffix_checkpoint_round_trip_resumes_exactly(tmp_path, suffix_trained):
+    world, learner, trajectories = suffix_trained
+    prefix, n = save_checkpoint(tmp_path / "ck", learner, trajectories, {"world": "gw25"})
+    loaded, back, info = load_checkpoint(prefix)
+    assert info["learner"] == "suffix" and n == len(back) == 45
+    assert isinstance(loaded, SuffixLearner) and loaded.get_params() == learner.get_params()
+    assert (loaded.n_plans_, loaded.n_trajectories_) == (learner.n_plans_, 40)
+    a, b = learner.acting_policy(), loaded.acting_policy()
+    assert a.contexts == b.contexts and np.array_equal(a.plan.q, b.plan.q)
+    # Learning goes on exactly as it would have without the checkpoint.
+    more = [
+        SuffixLearner.from_arrays(learner.to_arrays(), learner.trajectories_),
+        loaded,
+    ]
+    for m in more:
+        m.partial_fit(back[40:])
+    assert more[0].acting_policy().contexts == more[1].acting_policy().contexts
+    assert np.array_equal(more[0].plan_.q, more[1].plan_.q)
+    # A suffix learner's arrays are refused as the paper's learner's, and the reverse.
+    with pytest.raises(ValueError):
+        GoalDirectedLearner.from_arrays(learner.to_arrays(), learner.trajectories_)
+    with pytest.raises(ValueError):
+        SuffixLearner.from_arrays(learner.to_arrays(), learner.trajectories_[:-1])
+
+
+def test_checkpoint_of_an_unknown_learner_kind_is_refused(tmp_path, suffix_trained):
+    import json
+
+    _world, learner, trajectories = suffix_trained
+    prefix, _ = save_checkpoint(tmp_path / "ck", learner, trajectories)
+    path = tmp_path / "ck.json"
+    info = json.loads(path.read_text())
+    info["learner"] = "pickle"
+    path.write_text(json.dumps(info))
+    with pytest.raises(CheckpointError, match="unknown learner"):
+        load_checkpoint(prefix)
+
+
+@pytest.mark.ros
+def test_suffix_snapshot_round_trip_acts_the_same(suffix_trained):
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from gdpsr_agent.ros.snapshot import policy_to_snapshot, snapshot_to_policy
+    from gdpsr_agent.suffix import START, time_token
+    from gdpsr_msgs.msg import PolicySnapshot
+
+    assert (PolicySnapshot.START_TOKEN, PolicySnapshot.STEP_TOKEN_BASE) == (START, time_token(0))
+    world, learner, trajectories = suffix_trained
+    policy = learner.acting_policy()
+    msg = policy_to_snapshot(policy, 0.95)
+    assert msg.learner == PolicySnapshot.LEARNER_SUFFIX and msg.rank == 0
+    back = snapshot_to_policy(deserialize_message(serialize_message(msg), PolicySnapshot))
+    assert back.contexts == policy.contexts and np.array_equal(back.plan.q, policy.plan.q)
+    assert (back.iteration, back.n_trajectories) == (2, 40)
+    # Same values along every recorded history.
+    for tr in trajectories[:10]:
+        s, t = policy.start(), back.start()
+        for step, (a, o) in enumerate(zip(tr.actions, tr.observations, strict=True)):
+            assert np.array_equal(policy.values(s, step), back.values(t, step))
+            s, _ = policy.step(s, a, o, False)
+            t, _ = back.step(t, a, o, False)
+    # A snapshot with inconsistent arrays is refused.
+    for field, value in (
+        ("action_values", msg.action_values[:-1]),
+        ("context_tokens", [10**6] * len(msg.context_tokens)),
+        ("context_offsets", [0] * len(msg.context_offsets)),
+        ("learner", "pickle"),
+    ):
+        bad = policy_to_snapshot(policy, 0.95)
+        setattr(bad, field, value)
+        with pytest.raises(ValueError):
+            snapshot_to_policy(bad)
+    bad = policy_to_snapshot(policy, 0.95)
+    bad.action_values = [float("nan")] * len(bad.action_values)
+    with pytest.raises(ValueError, match="non-finite"):
         snapshot_to_policy(bad)

@@ -41,6 +41,7 @@ def test_demo_runs_end_to_end(tmp_path):
     assert "POMDP optimum (exact)" in r.stdout
     summary = json.loads((out / "summary.json").read_text())
     assert summary["world"] == "gw25" and summary["budget"] == 40
+    assert summary["preset"] == "default" and "suffix model" in r.stdout
     assert summary["final"]["episodes"] == 10
     assert 0.0 <= summary["final"]["success"] <= 1.0
     assert summary["oracle"]["pomdp"] <= summary["oracle"]["mdp"]

@@ -17,7 +17,7 @@ from rosutil import ROOT, RosClient, ros_available
 
 INSTALL = ROOT / "install"
 LAUNCH = INSTALL / "gdpsr_agent" / "share" / "gdpsr_agent" / "launch" / "gdpsr.launch.xml"
-ARGS = {"namespace", "params_file", "use_sim_time", "runner", "world"}
+ARGS = {"namespace", "params_file", "use_sim_time", "runner", "world", "preset"}
 #: The subset of the ROS 2 launch XML schema the file uses, per tag (launch, launch_ros).
 ATTRIBUTES = {
     "arg": {"name", "default", "description"},

@@ -4,34 +4,71 @@ from __future__ import annotations
 
 import inspect
 
+import pytest
 import yaml
 from rosutil import ROOT
 
 from gdpsr_agent.learner import GoalDirectedLearner
-from gdpsr_agent.ros.agent_node import PARAMS
+from gdpsr_agent.ros.agent_node import PARAMS, preset_params
+from gdpsr_agent.suffix_learner import SuffixLearner
 
 
 def test_defaults_file_lists_every_agent_parameter_with_its_default():
+    from gdpsr_agent.params import PRESET_DEFAULTS
+
     config = yaml.safe_load((ROOT / "src/gdpsr_agent/config/gdpsr.yaml").read_text())
     defaults = config["/**/gdpsr_agent"]["ros__parameters"]
-    # publish_markers is declared by the markers attachment (gdpsr_agent.ros.markers).
-    assert defaults == {spec.name: spec.default for spec in PARAMS} | {"publish_markers": False}
+    # publish_markers is declared by the markers attachment (gdpsr_agent.ros.markers); the
+    # preset (the launch file's argument) and its defaults are left out, else the file would
+    # fix them for every preset.
+    by_preset = {"preset", *PRESET_DEFAULTS["default"]}
+    assert set(PRESET_DEFAULTS["default"]) == set(PRESET_DEFAULTS["paper"])
+    assert not by_preset & set(defaults)
+    expected = {spec.name: spec.default for spec in PARAMS if spec.name not in by_preset}
+    assert defaults == expected | {"publish_markers": False}
 
 
-def test_learner_arguments_are_agent_parameters_with_the_learners_defaults():
-    from gdpsr_agent.params import LEARNER_PARAMS, learner_kwargs
+@pytest.mark.parametrize(
+    ("preset", "learner", "table", "ignored"),
+    [
+        ("paper", GoalDirectedLearner, "LEARNER_PARAMS", {"fqi_window"}),
+        ("default", SuffixLearner, "SUFFIX_PARAMS", {"horizon"}),
+    ],
+)
+def test_learner_arguments_are_agent_parameters_with_the_presets_defaults(
+    preset, learner, table, ignored
+):
+    from gdpsr_agent import params
 
-    specs = {spec.name: spec for spec in PARAMS}
-    signature = inspect.signature(GoalDirectedLearner).parameters
-    # Every learner argument but the world's sizes and the window (a preset option of the
-    # non-stationary experiments) is a parameter of the agent node, with the same default.
-    learner_args = set(signature) - {"n_actions", "n_observations", "fqi_window"}
-    assert set(LEARNER_PARAMS.values()) == learner_args
-    for agent_name, learner_name in LEARNER_PARAMS.items():
+    specs = {spec.name: spec for spec in preset_params(preset)}
+    signature = inspect.signature(learner).parameters
+    # Every learner argument but the world's sizes and those the world decides (the paper's
+    # learner's window, a preset option of the non-stationary experiments; the suffix
+    # learner's horizon, the longest episode seen) is a parameter of the agent node, with the
+    # same default under the learner's preset.
+    learner_args = set(signature) - {"n_actions", "n_observations"} - ignored
+    names = getattr(params, table)
+    assert set(names.values()) == learner_args
+    for agent_name, learner_name in names.items():
         if learner_name != "random_state":
             assert specs[agent_name].default == signature[learner_name].default, agent_name
     # The node builds its learner from its parameters through the same table.
-    defaults = {spec.name: spec.default for spec in PARAMS}
-    kwargs = learner_kwargs(defaults)
-    assert set(kwargs) == learner_args and kwargs["tol"] == defaults["fqi_tol"]
-    assert kwargs["random_state"] == defaults["seed"]
+    defaults = {spec.name: spec.default for spec in specs.values()}
+    made = params.make_learner(defaults, 4, 16)
+    assert isinstance(made, learner)
+    assert made.get_params() | {"random_state": 0} == {
+        **{k: v.default for k, v in signature.items() if k in made.get_params()},
+        "n_actions": 4,
+        "n_observations": 16,
+        "random_state": 0,
+    }
+
+
+def test_bags_from_before_presets_relearn_with_the_papers_learner():
+    from gdpsr_agent.lab.relearn import bag_params
+
+    assert bag_params({"params": {"rank": 3}}, [])["preset"] == "paper"
+    assert bag_params({"params": {"preset": "default"}}, [])["preset"] == "default"
+    assert bag_params({"params": {}}, ["preset=default", "max_depth=4"])["max_depth"] == 4
+    with pytest.raises(SystemExit, match="not NAME=VALUE"):
+        bag_params({"params": {}}, ["bag_path=x"])

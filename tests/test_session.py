@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from gdpsr_agent.forest import FlatForest
-from gdpsr_agent.session import AgentSession, InstalledPolicy
+from gdpsr_agent.session import AgentSession, TPSRPolicy
 from gdpsr_agent.tpsr import TPSRModel
 from gdpsr_env.pomdp import Simulator
 from gdpsr_env.worlds import load_world
@@ -16,7 +16,7 @@ from gdpsr_env.worlds import load_world
 
 def prefer_action(
     action: int, k: int = 2, n_actions: int = 4, iteration: int = 1, n_trajectories: int = 100
-) -> InstalledPolicy:
+) -> TPSRPolicy:
     """A policy whose Q is 1 for ``action`` and 0 otherwise, on an identity TPSR."""
     n_obs = 16
     B = np.tile(np.eye(k) / n_obs, (n_actions, n_obs, 1, 1))
@@ -32,7 +32,7 @@ def prefer_action(
         threshold=np.array([action - 0.5, -2.0, action + 0.5, -2.0, -2.0]),
         value=np.array([0.0, 0.0, 0.0, 1.0, 0.0]),
     )
-    return InstalledPolicy(model, forest, iteration, n_trajectories)
+    return TPSRPolicy(model, forest, iteration, n_trajectories)
 
 
 def drive(session: AgentSession, sim: Simulator, episode: int, n: int):
@@ -202,7 +202,7 @@ def test_filter_faults_are_counted_and_never_reach_the_q_function(world):
     B[:, 6] *= 1e-15
     model = TPSRModel(b1=policy.model.b1, b_inf=policy.model.b_inf, B=B)
     s = make(world, seed=0, epsilon=0.0)
-    s.learned(InstalledPolicy(model, policy.forest, 1, 100))
+    s.learned(TPSRPolicy(model, policy.forest, 1, 100))
     d = s.begin_episode(1)
     for step, obs in enumerate([5, 6, 3], start=1):
         res = s.observe(1, step, d.action, obs, 0.0, False, False)
@@ -232,3 +232,57 @@ def test_sync_waits_for_each_due_batch_then_resumes_on_its_policy(world):
     free = make(world, first_batch=5, batch=2, seed=4)
     drive(free, Simulator(world, seed=4), 1, 9)
     assert free.n_trajectories == 9 and free.next_batch() is not None
+
+
+# ---------------------------------------------------------------------------- suffix learner
+def test_suffix_session_walks_stickily_before_its_first_plan(world):
+    from gdpsr_agent.suffix_learner import SuffixLearner
+
+    initial = SuffixLearner(4, 16).acting_policy()
+    assert initial.iteration == 0 and initial.sticky
+    s = make(world, epsilon=0.2, seed=1, first_batch=1000, initial=initial)
+    decisions, _ = drive(s, Simulator(world, seed=2), 1, 200)
+    assert all(d.q_values.size == 0 and d.state.size == 0 for d in decisions)
+    repeats = [
+        a.action == b.action
+        for a, b in zip(decisions, decisions[1:], strict=False)
+        if a.episode_id == b.episode_id
+    ]
+    # the previous action is the greedy one: kept with probability 1 - epsilon
+    assert np.mean(repeats) == pytest.approx(0.8, abs=0.03)
+    uniform = make(world, epsilon=0.2, seed=1, first_batch=1000)
+    decisions, _ = drive(uniform, Simulator(world, seed=2), 1, 200)
+    repeats = [
+        a.action == b.action
+        for a, b in zip(decisions, decisions[1:], strict=False)
+        if a.episode_id == b.episode_id
+    ]
+    assert np.mean(repeats) == pytest.approx(0.25, abs=0.03)
+
+
+def test_suffix_session_acts_on_the_values_the_lab_sampler_uses(world):
+    """One episode at a time (the nodes) and in lockstep (the lab) see the same values."""
+    from gdpsr_agent.suffix import SuffixStates
+    from gdpsr_agent.suffix_learner import SuffixLearner
+
+    learner = SuffixLearner(4, 16, random_state=0)
+    rng = np.random.default_rng(0)
+    for _ in range(8):
+        learner.partial_fit(learner.sample(world, 25, rng))
+    policy = learner.acting_policy()
+    s = make(world, mode="greedy", max_trajectories=40, seed=3)
+    s.install(policy)
+    decisions, results = drive(s, Simulator(world, seed=4), 1, 40)
+    assert all(d.iteration == policy.iteration and d.state.size == 1 for d in decisions)
+    for tr in s.trajectories:
+        states = SuffixStates(policy)
+        states.start(1)
+        acts, obs = tr.actions[None], tr.observations[None]
+        idx = np.array([0])
+        for t in range(len(tr)):
+            q = states.q_values(idx, t)[0]
+            assert tr.actions[t] in np.flatnonzero(q == q.max())  # greedy
+            states.advance(idx, t + 1, acts, obs, np.array([tr.terminal and t == len(tr) - 1]))
+    # and as many successes as the learner's own greedy evaluation, within binomial noise
+    wins = np.mean([t.terminal for t in s.trajectories])
+    assert abs(wins - learner.success_rate(world, 400, 5)) < 0.25

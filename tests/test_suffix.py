@@ -7,7 +7,14 @@ import pytest
 
 from gdpsr_agent.loop import run_episodes, run_learning, sample_trajectories
 from gdpsr_agent.policies import EpsilonGreedyPolicy, UniformRandomPolicy
-from gdpsr_agent.suffix import START, SuffixModel, SuffixStates, plan_values, time_token
+from gdpsr_agent.suffix import (
+    START,
+    SuffixModel,
+    SuffixPolicy,
+    SuffixStates,
+    plan_values,
+    time_token,
+)
 from gdpsr_agent.suffix_learner import SuffixLearner
 from gdpsr_agent.trajectory import Trajectory
 from gdpsr_env.gridworld import make_gridworld, parse_map
@@ -199,12 +206,12 @@ def test_bonus_is_optimism_that_fades_with_counts(tiny):
 
 
 def test_sticky_ties_make_a_persistent_walk(tiny):
-    model = SuffixModel(4, 16).fit([])
+    blank = SuffixPolicy.blank(4, 16, max_depth=3)
     rng = np.random.default_rng(5)
     eps = 0.2
 
     def repeat_share(sticky):
-        states = SuffixStates(model, None, sticky=sticky)
+        states = SuffixStates(blank, sticky=sticky)
         trajectories = run_episodes(tiny, EpsilonGreedyPolicy(eps), states, 400, rng)
         repeats = [np.mean(t.actions[1:] == t.actions[:-1]) for t in trajectories if len(t) > 1]
         weights = [len(t) - 1 for t in trajectories if len(t) > 1]

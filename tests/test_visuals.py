@@ -217,7 +217,9 @@ def test_agent_publishes_episode_markers_and_records_the_visuals(nodes, ros_cont
         # acts while it learns, and a fast machine acted all 40 before the first policy was
         # installed, leaving no probabilities or greedy arrows to draw.
         agent = nodes.start(
-            "gdpsr_agent", "agent_node", "--ros-args", "-p", "publish_markers:=true",
+            # the paper's learner: the cell colours are its TPSR model's predictions
+            "gdpsr_agent", "agent_node", "--ros-args", "-p", "preset:=paper",
+            "-p", "publish_markers:=true",
             "-p", "first_batch:=10", "-p", "batch:=5", "-p", "n_estimators:=3",
             "-p", "fqi_iterations:=5", "-p", "grow_iterations:=2", "-p", "eval_every:=0",
             "-p", "max_trajectories:=40", "-p", f"checkpoint_dir:={tmp_path / 'run'}",

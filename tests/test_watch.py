@@ -43,6 +43,8 @@ def learning_status(i: int, make=SimpleNamespace, **extra):
         eval_episodes=100 if i >= 1 else 0,
         rejected_kinds=["out_of_turn"],
         rejected_counts=[2],
+        learner="tpsr",
+        n_contexts=0,
     )
     fields.update(extra)
     return make(**fields)
@@ -93,6 +95,17 @@ def test_render_is_plain_text_of_the_statuses():
     assert "▃▅▇" in curve or "▂▄▆" in curve
     empty = watch.render([], None)
     assert "waiting for learning_status" in empty and "waiting for env/status" in empty
+
+
+def test_render_shows_the_suffix_learners_model_not_the_tpsrs():
+    statuses = [
+        learning_status(i, learner="suffix", n_contexts=812, rank=0, singular_values=[])
+        for i in range(4)
+    ]
+    text = watch.render(statuses, env_status())
+    assert "suffix model, 812 contexts" in text
+    assert "FQI" not in text and "singular values" not in text and "filter faults" not in text
+    assert "relearn 0.125 s   replan 2.500 s" in text
 
 
 def write_bag(path: Path) -> None:

@@ -16,17 +16,26 @@
 
 /**/gdpsr_agent:
   ros__parameters:
+    # preset: default | paper (the learner: suffix model + value iteration | the paper's
+    # TPSR + FQI) is left to the launch file's preset argument (one set here wins over it).
     mode: adaptive       # adaptive (goal-directed) | regular (uniform random baseline)
-    epsilon: 0.2         # epsilon-greedy exploration
-    first_batch: 100     # trajectories before the first iteration
+    # epsilon (exploration) and first_batch (trajectories before the first iteration) are
+    # the preset's unless set here: 0.1 and 10 (default), 0.2 and 100 (paper).
     batch: 10            # trajectories per later iteration
+    gamma: 0.95          # discount (both learners)
+    # suffix learner (preset default)
+    max_depth: 3         # longest context, in tokens
+    smoothing: 4.0       # weight of the shorter context
+    sticky: true         # ties broken towards the previous action
+    bonus: 0.0           # count-based exploration bonus
+    timed: false         # step-stamped contexts
+    # paper's learner (preset paper)
     max_history: 6       # L_H
     max_test: 4          # L_T
     rank: 3              # TPSR dimension k
     estimator: product   # product (non-blind) | ratio
     forgetting: 1.0      # lambda in (0, 1]
     svd_update: brand    # brand (incremental, the paper's) | recompute (exact)
-    gamma: 0.95          # FQI discount
     fqi_iterations: 100
     n_estimators: 25     # M
     min_samples_split: 15  # n_min

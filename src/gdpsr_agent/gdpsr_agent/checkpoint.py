@@ -4,8 +4,10 @@ A checkpoint is a pair of files sharing a path prefix:
 
 - ``<prefix>.npz``: numpy arrays only (loaded with ``allow_pickle=False``): the trajectories,
   packed (``traj.*``), and the learner's complete state (``learner.*``);
-- ``<prefix>.json``: format version, counts, the caller's metadata, and the SHA-256 of the
-  ``.npz`` file, so a truncated or corrupted pair is refused before anything is used.
+- ``<prefix>.json``: format version, the learner's kind (``"suffix"`` or ``"tpsr"``; absent in
+  checkpoints older than the suffix learner, which are all ``"tpsr"``), counts, the caller's
+  metadata, and the SHA-256 of the ``.npz`` file, so a truncated or corrupted pair is refused
+  before anything is used.
 
 Both files are written to temporary files and renamed into place (``.npz`` first), so an
 existing checkpoint is never left half-written; a failed save leaves the old pair intact.
@@ -25,12 +27,24 @@ from typing import Any
 import numpy as np
 
 from gdpsr_agent.learner import GoalDirectedLearner
+from gdpsr_agent.suffix_learner import SuffixLearner
 from gdpsr_agent.trajectory import Trajectory, pack
 
 __all__ = ["CheckpointError", "load_checkpoint", "save_checkpoint", "unpack"]
 
 FORMAT = "gdpsr-checkpoint"
 VERSION = 1
+
+#: The learners a checkpoint can hold, by the kind its JSON names.
+LEARNERS: dict[str, type] = {"tpsr": GoalDirectedLearner, "suffix": SuffixLearner}
+
+
+def learner_kind(learner) -> str:
+    """The kind of ``learner`` as a checkpoint names it."""
+    for kind, cls in LEARNERS.items():
+        if isinstance(learner, cls):
+            return kind
+    raise ValueError(f"cannot checkpoint a {type(learner).__name__}")
 
 
 class CheckpointError(ValueError):
@@ -82,7 +96,7 @@ def unpack(actions, observations, rewards, lengths, terminal) -> list[Trajectory
 
 def save_checkpoint(
     prefix: str | os.PathLike,
-    learner: GoalDirectedLearner,
+    learner: GoalDirectedLearner | SuffixLearner,
     trajectories: list[Trajectory],
     metadata: dict[str, Any] | None = None,
 ) -> tuple[str, int]:
@@ -92,7 +106,7 @@ def save_checkpoint(
     ----------
     prefix : path-like
         Path prefix (``.npz``/``.json`` are appended).
-    learner : GoalDirectedLearner
+    learner : GoalDirectedLearner or SuffixLearner
         The learner; it holds the first ``learner.n_trajectories_`` of ``trajectories`` (the
         rest are not learned yet). Its arrays exclude the trajectories, stored once here.
     trajectories : list of Trajectory
@@ -102,16 +116,21 @@ def save_checkpoint(
 
     """
     npz_path, json_path = _paths(prefix)
+    kind = learner_kind(learner)
     arrays: dict[str, np.ndarray] = {}
     if trajectories:
         names = ("actions", "observations", "rewards", "lengths", "terminal")
         arrays.update({f"traj.{n}": a for n, a in zip(names, pack(trajectories), strict=True)})
-    learner_state = learner.to_arrays() if getattr(learner, "tpsr_", None) is not None else {}
+    try:
+        learner_state = learner.to_arrays()
+    except ValueError:  # nothing learned yet: its parameters (in the JSON) are all there is
+        learner_state = {}
     arrays.update({f"learner.{k}": v for k, v in learner_state.items()})
     _atomic_write(npz_path, lambda f: np.savez(f, **arrays))
     info = {
         "format": FORMAT,
         "version": VERSION,
+        "learner": kind,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "n_trajectories": len(trajectories),
         "learned_trajectories": int(learner.n_trajectories_),
@@ -128,7 +147,7 @@ def save_checkpoint(
 
 def load_checkpoint(
     prefix: str | os.PathLike,
-) -> tuple[GoalDirectedLearner, list[Trajectory], dict[str, Any]]:
+) -> tuple[GoalDirectedLearner | SuffixLearner, list[Trajectory], dict[str, Any]]:
     """Read a checkpoint; return the learner, every trajectory and the JSON information.
 
     Raises
@@ -150,6 +169,9 @@ def load_checkpoint(
         raise CheckpointError(f"{json_path} is not a gdpsr checkpoint")
     if info.get("version") != VERSION:
         raise CheckpointError(f"{json_path}: unsupported version {info.get('version')!r}")
+    cls = LEARNERS.get(info.get("learner", "tpsr"))
+    if cls is None:
+        raise CheckpointError(f"{json_path}: unknown learner {info.get('learner')!r}")
     if _sha256(npz_path) != info.get("npz_sha256"):
         raise CheckpointError(
             f"{npz_path} does not match its recorded hash (truncated or corrupted); refusing it"
@@ -180,9 +202,9 @@ def load_checkpoint(
                 f"{json_path}: {learned} learned trajectories of {len(trajectories)}"
             )
         if info.get("has_learner"):
-            learner = GoalDirectedLearner.from_arrays(state, trajectories[:learned])
+            learner = cls.from_arrays(state, trajectories[:learned])
         else:
-            learner = GoalDirectedLearner(**info["learner_params"])
+            learner = cls(**info["learner_params"])
     except CheckpointError:
         raise
     except (KeyError, ValueError, TypeError, IndexError) as exc:

@@ -19,6 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from gdpsr_agent.acting import TPSRPolicy
 from gdpsr_agent.forest import FlatForest
 from gdpsr_agent.fqi import FittedQIteration, q_values_flat
 from gdpsr_agent.loop import evaluate, sample_trajectories
@@ -464,6 +465,15 @@ class GoalDirectedLearner(QActingMixin):
         return self
 
     # ------------------------------------------------------------ parameters, checkpoints
+    def acting_policy(self) -> TPSRPolicy | None:
+        """The last plan's model and Q ensemble, for acting one episode at a time.
+
+        None before the first plan (the behaviour is then uniform random).
+        """
+        if not self.is_planned:
+            return None
+        return TPSRPolicy(self.model_, self.q_, int(self.n_plans_), int(self.n_trajectories_))
+
     def get_params(self, deep: bool = True) -> dict:
         """Return the hyper-parameters given to ``__init__`` (scikit-learn convention)."""
         return {name: getattr(self, name) for name in _PARAM_NAMES}

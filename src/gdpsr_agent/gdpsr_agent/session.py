@@ -1,13 +1,14 @@
 """The agent's side of the step-by-step action/observation exchange, without ROS.
 
 :class:`AgentSession` is what the agent node runs, message by message: it validates each
-observation against the step it awaits, filters the TPSR state with the installed model,
+observation against the step it awaits, tracks the episode's state with the installed policy
+(an :class:`~gdpsr_agent.acting.InstalledPolicy`: a TPSR filter, a suffix-tree context),
 picks the next action with the behaviour policy, assembles completed trajectories, hands
 batches to learning (100 first, then 10, as in the paper's Algorithm 1), swaps a newly
 learned model and policy in between episodes, and interleaves greedy evaluation episodes.
 
 It is deliberately single-threaded: the node calls it under one lock from its callbacks, and
-runs :meth:`GoalDirectedLearner.partial_fit` on the batches it hands out in a worker while
+runs the learner's ``partial_fit`` on the batches it hands out in a worker while
 episodes continue on the old model.
 """
 
@@ -16,26 +17,15 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from gdpsr_agent.forest import FlatForest
-from gdpsr_agent.fqi import q_values_flat
+from gdpsr_agent.acting import InstalledPolicy, TPSRPolicy, sticky_ties
 from gdpsr_agent.policies import EpsilonGreedyPolicy, GreedyPolicy, QPolicy, UniformRandomPolicy
-from gdpsr_agent.tpsr import TPSRModel
 from gdpsr_agent.trajectory import Trajectory
 
-__all__ = ["AgentSession", "Decision", "InstalledPolicy", "Observed"]
-
-
-@dataclass(frozen=True)
-class InstalledPolicy:
-    """A model and its Q ensemble, learned together at one iteration."""
-
-    model: TPSRModel
-    forest: FlatForest
-    iteration: int
-    n_trajectories: int
+__all__ = ["AgentSession", "Decision", "InstalledPolicy", "Observed", "TPSRPolicy"]
 
 
 @dataclass(frozen=True)
@@ -45,7 +35,7 @@ class Decision:
     episode_id: int
     step: int  # 1-based step the action is for
     action: int
-    state: np.ndarray  # TPSR state it was chosen in (empty before the first model)
+    state: np.ndarray  # the policy's state features (empty before the first learned policy)
     q_values: np.ndarray  # Q(state, .) (empty before the first policy)
     greedy: bool
     iteration: int
@@ -66,8 +56,9 @@ class Observed:
 class _Episode:
     episode_id: int
     evaluation: bool
-    policy: InstalledPolicy | None
-    state: np.ndarray | None
+    policy: InstalledPolicy | None  # the learned policy acted on (None: none yet)
+    acting: InstalledPolicy | None  # the one tracking the state: policy, or the initial one
+    state: Any
     actions: list[int] = field(default_factory=list)
     observations: list[int] = field(default_factory=list)
     rewards: list[float] = field(default_factory=list)
@@ -98,6 +89,9 @@ class AgentSession:
         Stop starting training episodes at this many trajectories (0: no limit).
     seed : int
         Seed of the action choices.
+    initial : InstalledPolicy or None
+        What training episodes act on before the first learned policy (its values, e.g. a
+        blank suffix policy's zeros under sticky tie-breaking); None: uniform random.
     sync : bool
         Start no training episode while a due batch waits to be learned or is being learned,
         so that every batch is sampled with the policy learned on all the data before it,
@@ -121,6 +115,7 @@ class AgentSession:
         max_trajectories: int = 0,
         seed: int = 0,
         sync: bool = False,
+        initial: InstalledPolicy | None = None,
     ) -> None:
         self.n_actions = int(n_actions)
         self.n_observations = int(n_observations)
@@ -134,6 +129,7 @@ class AgentSession:
         self.max_trajectories = int(max_trajectories)
         self.rng = np.random.default_rng(seed)
         self.sync = bool(sync)
+        self.initial = initial
         self.policy: InstalledPolicy | None = None
         self._pending_policy: InstalledPolicy | None = None
         self.trajectories: list[Trajectory] = []  # every completed training trajectory
@@ -235,9 +231,7 @@ class AgentSession:
         self.policy = None
         self._pending_policy = None
         if learner.is_planned:
-            self._pending_policy = InstalledPolicy(
-                learner.model_, learner.q_, int(learner.n_plans_), int(learner.n_trajectories_)
-            )
+            self._pending_policy = learner.acting_policy()
 
     @property
     def finished(self) -> bool:
@@ -273,18 +267,24 @@ class AgentSession:
         if p is None and self.mode == "greedy":
             self.episode = None
             return None
+        acting = p if p is not None or self.mode != "adaptive" else self.initial
         self.episode = _Episode(
             episode_id=int(episode_id),
             evaluation=evaluation,
             policy=p,
-            state=None if p is None else np.array(p.model.b1, dtype=np.float64),
+            acting=acting,
+            state=None if acting is None else acting.start(),
         )
         return self._decide()
 
+    def _exploring(self, ep: _Episode) -> bool:
+        """Whether the episode acts with the behaviour policy (not the greedy one)."""
+        return not (ep.evaluation or self.mode == "greedy")
+
     def _behaviour(self, ep: _Episode) -> QPolicy:
-        if ep.evaluation or self.mode == "greedy":
+        if not self._exploring(ep):
             return GreedyPolicy()
-        if self.mode == "adaptive" and ep.policy is not None:
+        if self.mode == "adaptive" and ep.acting is not None:
             return EpsilonGreedyPolicy(self.epsilon)
         return UniformRandomPolicy()
 
@@ -292,19 +292,22 @@ class AgentSession:
         ep = self.episode
         assert ep is not None
         policy = self._behaviour(ep)
-        if ep.policy is not None and ep.state is not None and np.all(np.isfinite(ep.state)):
-            q = q_values_flat(ep.policy.forest, ep.state[None], self.n_actions)[0]
-        else:
-            if ep.state is not None:
+        exploring = self._exploring(ep)
+        q = None
+        if ep.acting is not None:
+            q = ep.acting.values(ep.state, len(ep.actions), explore=exploring)
+            if q is None:
                 self.nonfinite_states += 1
-            q = np.zeros(self.n_actions)
+        q = np.zeros(self.n_actions) if q is None else np.array(q, dtype=np.float64)
+        if exploring and ep.acting is not None and ep.acting.sticky and ep.actions:
+            sticky_ties(q[None], np.array([ep.actions[-1]]))
         action = int(policy.select(q[None], self.rng)[0])
         greedy = ep.policy is not None and action == int(np.argmax(q))
         decision = Decision(
             episode_id=ep.episode_id,
             step=len(ep.actions) + 1,
             action=action,
-            state=np.array([]) if ep.state is None else ep.state.copy(),
+            state=np.array([]) if ep.policy is None else ep.policy.features(ep.state),
             q_values=np.array([]) if ep.policy is None else q,
             greedy=greedy,
             iteration=0 if ep.policy is None else ep.policy.iteration,
@@ -353,8 +356,8 @@ class AgentSession:
         ep.observations.append(int(observation))
         ep.rewards.append(float(reward))
         ep.awaiting = None
-        if ep.policy is not None and ep.state is not None:
-            ep.state, fault = ep.policy.model.update(ep.state, action, observation)
+        if ep.acting is not None:
+            ep.state, fault = ep.acting.step(ep.state, action, observation, bool(terminal))
             self.filter_faults += int(fault)
         if not (terminal or truncated or len(ep.actions) >= self.max_steps):
             return Observed(next=self._decide())

@@ -24,9 +24,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gdpsr_agent.acting import InstalledPolicy, sticky_ties
 from gdpsr_agent.trajectory import Trajectory
 
-__all__ = ["SuffixModel", "SuffixPlan", "SuffixStates", "plan_values", "time_token"]
+__all__ = [
+    "SuffixModel", "SuffixPlan", "SuffixPolicy", "SuffixStates", "plan_values", "time_token",
+]  # fmt: skip
 
 #: Token of the start of an episode (pairs are non-negative integers).
 START = -1
@@ -396,34 +399,123 @@ def plan_values(
     return SuffixPlan(q, q_explore, horizon)
 
 
+@dataclass(frozen=True, eq=False)
+class SuffixPolicy(InstalledPolicy):
+    """A plan frozen with the contexts it was made on: what acting needs, and nothing else.
+
+    The model goes on counting (new contexts get new nodes) while episodes act on the policy
+    installed, so the policy keeps its own copy of the context table: a context is looked up
+    exactly as :meth:`SuffixModel.node` looked it up when the plan was made.
+
+    Parameters
+    ----------
+    contexts : tuple of tuple of int
+        The context of every node, in node order (node 0 is the empty context).
+    plan : SuffixPlan
+        Values of those nodes.
+    n_observations, max_depth : int
+        Of the model.
+    timed : bool
+        Whether the model has step-stamped contexts.
+    iteration, n_trajectories : int
+        Learning iteration and trajectories behind the plan (0 and 0: the blank policy of
+        :meth:`blank`, values all zero).
+    sticky : bool
+        Behaviour breaks exact ties towards the previous action.
+
+    """
+
+    contexts: tuple
+    plan: SuffixPlan
+    n_observations: int
+    max_depth: int
+    timed: bool = False
+    iteration: int = 0
+    n_trajectories: int = 0
+    sticky: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_index", {c: i for i, c in enumerate(self.contexts)})
+
+    @classmethod
+    def from_plan(
+        cls, model: SuffixModel, plan: SuffixPlan, iteration: int, n_trajectories: int,
+        sticky: bool = False,
+    ) -> SuffixPolicy:  # fmt: skip
+        """The policy of ``plan``, made on ``model`` as it is now."""
+        return cls(
+            tuple(model.keys_), plan, int(model.n_observations),
+            int(model.max_depth), bool(model.timed), int(iteration), int(n_trajectories),
+            bool(sticky),
+        )  # fmt: skip
+
+    @classmethod
+    def blank(
+        cls, n_actions: int, n_observations: int, max_depth: int, sticky: bool = False
+    ) -> SuffixPolicy:
+        """The policy before any plan: one empty context, every value zero."""
+        q = np.zeros((2, 1, int(n_actions)))
+        plan = SuffixPlan(q, q, 1)
+        return cls(((),), plan, int(n_observations), int(max_depth), sticky=bool(sticky))
+
+    @property
+    def n_actions(self) -> int:
+        """Actions of the model."""
+        return int(self.plan.q.shape[2])
+
+    def node(self, context: tuple, step: int | None = None) -> int:
+        """The deepest known suffix of ``context`` (step-stamped first with ``timed``)."""
+        index = self._index
+        if self.timed and step is not None:
+            i = index.get((time_token(step), *context))
+            if i is not None:
+                return i
+        for k in range(len(context), 0, -1):
+            i = index.get(context[len(context) - k :])
+            if i is not None:
+                return i
+        return 0
+
+    # ---- one episode (the InstalledPolicy interface) -----------------------------------------
+    def start(self) -> tuple:
+        """An episode starts at the start token."""
+        return (START,)
+
+    def step(self, state: tuple, action: int, observation: int, terminal: bool):
+        """Push the step's action-outcome pair (never fails)."""
+        n_o = int(self.n_observations)
+        y = int(observation) + (n_o if terminal else 0)
+        token = int(action) * 2 * n_o + y
+        return (*state, token)[-int(self.max_depth) :], False
+
+    def values(self, state: tuple, steps_taken: int, explore: bool = False) -> np.ndarray:
+        """The plan's values at the context's node."""
+        node = self.node(state, int(steps_taken))
+        return self.plan.values(np.array([node]), steps_taken, explore)[0]
+
+    def features(self, state: tuple) -> np.ndarray:
+        """``[node]``: the index of the context's node in :attr:`contexts`."""
+        return np.array([float(self.node(state))])
+
+
 class SuffixStates:
-    """Contexts of ``n`` lockstep episodes, and their action values under a plan.
+    """Contexts of ``n`` lockstep episodes, and their action values under a policy.
 
     Implements the episode-state protocol of :func:`gdpsr_agent.loop.run_episodes`.
 
     Parameters
     ----------
-    model : SuffixModel
-    plan : SuffixPlan or None
-        None: every value is zero (uniform behaviour under the policies' tie-breaking).
+    policy : SuffixPolicy
+        The plan to act on (:meth:`SuffixPolicy.blank`: every value zero).
     explore : bool, default=False
         Use the plan's optimistic values.
     sticky : bool, default=False
-        Break exact ties towards the episode's previous action: where the plan knows nothing
-        (before any reward, or far from it) behaviour becomes a persistent random walk, which
-        travels much farther in a step budget than a uniform one.
+        Break exact ties towards the episode's previous action (:func:`sticky_ties`).
 
     """
 
-    def __init__(
-        self,
-        model: SuffixModel,
-        plan: SuffixPlan | None,
-        explore: bool = False,
-        sticky: bool = False,
-    ):
-        self.model = model
-        self.plan = plan
+    def __init__(self, policy: SuffixPolicy, explore: bool = False, sticky: bool = False):
+        self.policy = policy
         self.explore = explore
         self.sticky = sticky
         self.contexts: list[tuple] = []
@@ -431,28 +523,19 @@ class SuffixStates:
 
     def start(self, n: int) -> None:
         """Every episode starts at the start token."""
-        self.contexts = [(START,)] * int(n)
+        self.contexts = [self.policy.start()] * int(n)
         self.previous = np.full(int(n), -1, dtype=np.int64)
 
     def q_values(self, idx: np.ndarray, steps_taken: int) -> np.ndarray:
-        """The plan's values at the episodes' nodes (zeros without a plan)."""
-        if self.plan is None:
-            q = np.zeros((len(idx), int(self.model.n_actions)))
-        else:
-            step = int(steps_taken)
-            nodes = np.fromiter(
-                (self.model.node(self.contexts[i], step) for i in idx),
-                dtype=np.int64,
-                count=len(idx),
-            )
-            q = self.plan.values(nodes, steps_taken, self.explore)
+        """The plan's values at the episodes' nodes."""
+        step = int(steps_taken)
+        policy = self.policy
+        nodes = np.fromiter(
+            (policy.node(self.contexts[i], step) for i in idx), dtype=np.int64, count=len(idx)
+        )
+        q = policy.plan.values(nodes, steps_taken, self.explore)
         if self.sticky:
-            prev = self.previous[idx]
-            rows = np.flatnonzero(prev >= 0)
-            top = q.max(axis=1)
-            tied = q[rows, prev[rows]] == top[rows]
-            # the smallest step above the maximum: it only decides between exact ties
-            q[rows[tied], prev[rows[tied]]] = np.nextafter(top[rows[tied]], np.inf)
+            sticky_ties(q, self.previous[idx])
         return q
 
     def advance(self, idx, steps_taken, actions, observations, terminal) -> None:
@@ -460,5 +543,6 @@ class SuffixStates:
         t = int(steps_taken) - 1
         self.previous[idx] = actions[idx, t]
         for i in idx:
-            y = self.model.outcome(observations[i, t], bool(terminal[i]))
-            self.contexts[i] = self.model.push(self.contexts[i], actions[i, t], y)
+            self.contexts[i], _ = self.policy.step(
+                self.contexts[i], actions[i, t], observations[i, t], bool(terminal[i])
+            )

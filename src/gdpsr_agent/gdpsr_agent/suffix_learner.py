@@ -12,6 +12,7 @@ lockstep sampler (:func:`~gdpsr_agent.loop.run_episodes`) and learning loop
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Sequence
 
@@ -19,7 +20,7 @@ import numpy as np
 
 from gdpsr_agent.loop import run_episodes
 from gdpsr_agent.policies import EpsilonGreedyPolicy, GreedyPolicy, QPolicy, UniformRandomPolicy
-from gdpsr_agent.suffix import SuffixModel, SuffixPlan, SuffixStates, plan_values
+from gdpsr_agent.suffix import SuffixModel, SuffixPlan, SuffixPolicy, SuffixStates, plan_values
 from gdpsr_agent.trajectory import Trajectory
 
 __all__ = ["SuffixLearner"]
@@ -160,6 +161,7 @@ class SuffixLearner:
         self.total_timings_ = {"relearn": 0.0, "replan": 0.0}
         if hasattr(self, "plan_"):
             del self.plan_
+        self._policy: SuffixPolicy | None = None
 
     @property
     def is_planned(self) -> bool:
@@ -220,6 +222,78 @@ class SuffixLearner:
         self.n_plans_ += 1
         return self
 
+    # ------------------------------------------------------------------------ checkpoints
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The learner's state, trajectories excepted, as plain arrays (see :meth:`from_arrays`).
+
+        Keys: ``params.json``, ``state.int`` (trajectories, of which not yet counted, plans)
+        and ``state.timings`` / ``state.total_timings``. The counts are not stored: counting
+        is deterministic, so :meth:`from_arrays` recounts the same trajectories into the same
+        model (the same nodes in the same order) and re-solves the same plan, and a
+        checkpoint cannot hold counts that disagree with its trajectories.
+        """
+        if not hasattr(self, "model_"):
+            raise ValueError("nothing to save: call partial_fit first")
+        params = self.get_params()
+        seed = params["random_state"]
+        params["random_state"] = (
+            int(seed)
+            if isinstance(seed, int | np.integer) and not isinstance(seed, bool)
+            else None
+        )
+        for key in ("n_actions", "n_observations", "max_depth"):
+            params[key] = int(params[key])
+        for key in ("epsilon", "smoothing", "bonus", "gamma"):
+            params[key] = float(params[key])
+        for key in ("timed", "sticky"):
+            params[key] = bool(params[key])
+        if params["horizon"] is not None:
+            params["horizon"] = int(params["horizon"])
+        keys = ("relearn", "replan")
+        return {
+            "params.json": np.array(json.dumps(params, sort_keys=True)),
+            "state.int": np.array(
+                [len(self.trajectories_), len(self._pending), self.n_plans_], dtype=np.int64
+            ),
+            "state.timings": np.array([self.timings_[k] for k in keys]),
+            "state.total_timings": np.array([self.total_timings_[k] for k in keys]),
+        }
+
+    @classmethod
+    def from_arrays(cls, arrays, trajectories: Sequence[Trajectory]) -> SuffixLearner:
+        """Rebuild a learner saved with :meth:`to_arrays` from the same trajectories.
+
+        Raises ``ValueError`` when the arrays are not a suffix learner's or do not fit the
+        trajectories.
+        """
+        try:
+            params = json.loads(str(arrays["params.json"]))
+            ints = [int(v) for v in np.asarray(arrays["state.int"]).ravel()]
+            timings = np.asarray(arrays["state.timings"], dtype=np.float64)
+            totals = np.asarray(arrays["state.total_timings"], dtype=np.float64)
+        except (KeyError, TypeError, ValueError) as error:
+            raise ValueError(f"not a SuffixLearner checkpoint: {error}") from error
+        if not isinstance(params, dict) or set(params) != set(cls._PARAMS):
+            raise ValueError("not a SuffixLearner checkpoint: bad parameters")
+        if len(ints) != 3 or timings.shape != (2,) or totals.shape != (2,):
+            raise ValueError("not a SuffixLearner checkpoint: bad state arrays")
+        n_total, n_pending, n_plans = ints
+        trajectories = list(trajectories)
+        if len(trajectories) != n_total or not 0 <= n_pending <= n_total or n_plans < 0:
+            raise ValueError(
+                f"the checkpoint holds {n_total} trajectories ({n_pending} pending), "
+                f"{len(trajectories)} were given"
+            )
+        learner = cls(**params)
+        learner._initialise()
+        counted = trajectories[: n_total - n_pending]
+        learner.partial_fit(counted, plan=n_plans > 0 and bool(counted))
+        learner.partial_fit(trajectories[n_total - n_pending :], plan=False)
+        learner.n_plans_ = n_plans
+        learner.timings_ = dict(zip(("relearn", "replan"), map(float, timings), strict=True))
+        learner.total_timings_ = dict(zip(("relearn", "replan"), map(float, totals), strict=True))
+        return learner
+
     # ------------------------------------------------------------------------ acting
     def behaviour_policy(self) -> QPolicy:
         """Epsilon-greedy on the plan in adaptive mode; uniform random in regular mode.
@@ -235,13 +309,34 @@ class SuffixLearner:
         """The policy being learned, ``argmax_a Q(context, a)``."""
         return GreedyPolicy()
 
+    def acting_policy(self) -> SuffixPolicy:
+        """The policy to act on now, frozen (the model goes on learning).
+
+        Before the first plan: the blank policy (every value zero), which the behaviour's
+        sticky tie-breaking turns into a persistent random walk.
+        """
+        if not hasattr(self, "model_"):
+            self._initialise()
+        sticky = bool(self.sticky)
+        if not self.is_planned:
+            return SuffixPolicy.blank(
+                int(self.n_actions), int(self.n_observations), int(self.max_depth), sticky
+            )
+        policy = getattr(self, "_policy", None)
+        if policy is None or policy.iteration != self.n_plans_:
+            policy = SuffixPolicy.from_plan(
+                self.model_, self.plan_, self.n_plans_, self.n_trajectories_ - len(self._pending),
+                sticky,
+            )  # fmt: skip
+            self._policy = policy
+        return policy
+
     def episode_states(self, explore: bool = False) -> SuffixStates:
         """A tracker of episodes' contexts under the last plan (optimistic if ``explore``)."""
         if not self.is_planned:
             raise ValueError("not planned yet: call partial_fit / plan first")
         return SuffixStates(
-            self.model_,
-            self.plan_,
+            self.acting_policy(),
             explore=explore and self.bonus > 0,
             sticky=explore and bool(self.sticky),
         )
@@ -254,7 +349,7 @@ class SuffixLearner:
         if self.is_planned and policy.uses_values:
             states = self.episode_states(explore=True)
         else:
-            states = SuffixStates(self.model_, None, sticky=bool(self.sticky))
+            states = SuffixStates(self.acting_policy(), sticky=bool(self.sticky))
         return run_episodes(world, policy, states, n, rng)
 
     def success_rate(self, world, n_episodes: int = 100, rng=None) -> float:

@@ -2,11 +2,12 @@
 <!--
   The gdpsr nodes: env + agent (+ the greedy policy runner with runner:=true).
 
-    ros2 launch gdpsr_agent gdpsr.launch.xml [world:=gw47] [namespace:=/robot1] [runner:=true]
+    ros2 launch gdpsr_agent gdpsr.launch.xml [world:=gw47] [preset:=paper] [namespace:=/robot1]
+        [runner:=true]
     scripts/launch [world:=gw47] ...      (this same file, without ros2launch)
 
   Every node reads params_file (one section per node name, "/**/" matching any namespace).
-  world is set before the file, so a params file that names a world keeps it (a run's
+  world and preset are set before the file, so a params file that names them keeps them (a run's
   params file fixes its world); the installed default file names none. use_sim_time is set
   after it, on every node; with use_sim_time:=true the env is the clock source
   (publish_clock: /clock advances by its clock_step per step).
@@ -21,6 +22,8 @@
        description="Also start the greedy policy runner (true/false)."/>
   <arg name="world" default="gw25"
        description="The env's world: gw25, gw47, psrtoolbox52, tiger, or a map / .pomdp path."/>
+  <arg name="preset" default="default"
+       description="The agent's learner: default (suffix model + value iteration) or paper (the paper's TPSR + FQI)."/>
 
   <node pkg="gdpsr_env" exec="env_node" name="gdpsr_env" namespace="$(var namespace)"
         output="screen">
@@ -32,6 +35,7 @@
 
   <node pkg="gdpsr_agent" exec="agent_node" name="gdpsr_agent" namespace="$(var namespace)"
         output="screen">
+    <param name="preset" value="$(var preset)"/>
     <param from="$(var params_file)"/>
     <param name="use_sim_time" value="$(var use_sim_time)"/>
   </node>

@@ -23,6 +23,8 @@ string mode
 float64 epsilon
 
 # Leading singular values of P_TH (descending, working rank; the model uses the first k).
+# TPSR learner only (preset:=paper), as are rank, fqi_* and filter_faults*: empty or 0 with the
+# suffix learner.
 float64[] singular_values
 
 # Rank k of the model.
@@ -32,7 +34,8 @@ uint32 rank
 uint32 fqi_iterations
 bool fqi_converged
 
-# Wall time of the last relearn (online TPSR update) and replan (FQI), in seconds.
+# Wall time of the last relearn (online TPSR update; suffix: counting) and replan (FQI; suffix:
+# value iteration), in seconds (both learners).
 float64 relearn_seconds
 float64 replan_seconds
 
@@ -47,6 +50,15 @@ float64 last_success
 uint32 last_success_trajectories
 uint32 eval_episodes
 
-# Rejected incoming messages, by kind (parallel arrays): e.g. "out_of_turn", "malformed".
+# Rejected incoming messages, by kind (parallel arrays): e.g. "wrong_step", "foreign_publisher", "malformed".
 string[] rejected_kinds
 uint32[] rejected_counts
+
+# Learners (value of the learner field): the suffix-tree model planned by value iteration (the
+# default), or the paper's TPSR + fitted Q iteration (preset:=paper).
+string LEARNER_SUFFIX = "suffix"
+string LEARNER_TPSR = "tpsr"
+string learner
+
+# Contexts (nodes) of the suffix learner's tree (0 with LEARNER_TPSR).
+uint32 n_contexts

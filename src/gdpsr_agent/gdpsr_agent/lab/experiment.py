@@ -1,7 +1,8 @@
 """Command line of ``scripts/experiment``: many learning runs in parallel, curves and plots.
 
-Runs the learner in-process (the same ``GoalDirectedLearner`` + ``run_learning`` the agent node
-runs) over independent seeded runs, locally with joblib processes or on a Dask cluster
+Runs the learners in-process (the agent node's: ``SuffixLearner`` by default, the paper's
+``GoalDirectedLearner`` with ``--preset paper``, through the same ``run_learning``) over
+independent seeded runs, locally with joblib processes or on a Dask cluster
 (``--scheduler tcp://host:port``), or each run through the env and agent nodes over ROS 2
 (``--through-ros``, for the speed comparison). Writes ``results.csv``, ``summary.json``,
 ``spec.json`` and ``curves.png`` under ``--out``.
@@ -43,6 +44,7 @@ from gdpsr_agent.lab.results import (
 )
 from gdpsr_agent.lab.run import run_experiment
 from gdpsr_agent.lab.runtime import markdown_runtime, plot_runtime, runtime_summary
+from gdpsr_agent.params import PRESET_DEFAULTS
 from gdpsr_agent.tools.launch import ROOT, interrupt_on_sigterm
 
 
@@ -63,13 +65,15 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument(
         "--mode",
         nargs="+",
-        help=f"methods ({', '.join(methods())}); several allowed (default: adaptive regular)",
+        help=f"methods ({', '.join(methods())}); several allowed (default: suffix "
+        "suffix-regular; --preset paper: the paper's adaptive regular)",
     )
     p.add_argument(
         "--epsilon",
         nargs="+",
         type=float,
-        help="epsilons of the methods that have one; several allowed (default 0.2)",
+        help="epsilons of the methods that have one; several allowed (default: the preset's; "
+        "with --mode, each method's own: 0.1 for suffix, 0.2 for the paper's)",
     )
     p.add_argument("--budget", type=int, help="training trajectories per run (default 600)")
     p.add_argument("--eval-every", type=int, help="evaluation period in trajectories (50)")
@@ -177,6 +181,12 @@ def learner_overrides(items: list[str]) -> dict:
     return out
 
 
+def default_epsilon(method: str) -> float:
+    """A method's own epsilon: its agent preset's (0.2, the paper's, for the lab's others)."""
+    preset = ROS_METHODS.get(method, ("paper", ""))[0]
+    return float(PRESET_DEFAULTS[preset]["epsilon"])
+
+
 def build_spec(args: argparse.Namespace) -> ExperimentSpec:
     """The experiment of the command line (preset, then overrides)."""
     spec = get_preset(args.preset) if args.preset else ExperimentSpec()
@@ -186,12 +196,13 @@ def build_spec(args: argparse.Namespace) -> ExperimentSpec:
             setattr(spec, name, value)
     if args.mode is not None or args.epsilon is not None:
         modes = args.mode or list(dict.fromkeys(m for m, _ in spec.curves))
-        eps = args.epsilon or list(dict.fromkeys(e for _, e in spec.curves if e is not None))
-        eps = eps or [0.2]
+        eps = args.epsilon
+        if eps is None and args.mode is None:
+            eps = list(dict.fromkeys(e for _, e in spec.curves if e is not None))
         curves = []
         for mode in modes:
             if uses_epsilon(mode):
-                curves += [(mode, float(e)) for e in eps]
+                curves += [(mode, float(e)) for e in eps or [default_epsilon(mode)]]
             else:
                 curves.append((mode, None))
         spec.curves = curves
@@ -217,6 +228,15 @@ def build_spec(args: argparse.Namespace) -> ExperimentSpec:
 
 
 # ----------------------------------------------------------------------------- through ROS
+#: The methods the agent node runs, as its (preset, mode).
+ROS_METHODS = {
+    "suffix": ("default", "adaptive"),
+    "suffix-regular": ("default", "regular"),
+    "adaptive": ("paper", "adaptive"),
+    "regular": ("paper", "regular"),
+}
+
+
 def ros_run(task: RunTask, run_dir: Path, timeout: float = 3600.0) -> RunResult:
     """One run through the env and agent nodes (``scripts/run``), watched over ROS 2.
 
@@ -234,16 +254,22 @@ def ros_run(task: RunTask, run_dir: Path, timeout: float = 3600.0) -> RunResult:
     if (run_dir / "params.yaml").is_file():  # this run's folder from an earlier experiment:
         shutil.rmtree(run_dir)  # its bag and checkpoint must not be resumed or mixed with
     run_dir.mkdir(parents=True, exist_ok=True)
+    if task.method not in ROS_METHODS:
+        raise ValueError(
+            f"method {task.method!r} has no agent node form (through ROS: {sorted(ROS_METHODS)})"
+        )
+    preset, mode = ROS_METHODS[task.method]
     learner = task.options.get("learner", {})
     ns = argparse.Namespace(
         world=task.world,
         seed=int(task.seed + task.run),
-        mode=task.method,
-        epsilon=0.2 if task.epsilon is None else float(task.epsilon),
+        preset=preset,
+        mode=mode,
+        epsilon=None if task.epsilon is None else float(task.epsilon),
         budget=task.budget,
         eval_every=task.eval_every,
         eval_episodes=int(task.options.get("n_eval", 100)),
-        fqi_iterations=int(learner.get("fqi_iterations", 100)),
+        fqi_iterations=learner.get("fqi_iterations"),
     )
     params = run_dir / "params.yaml"
     write_params(params, ns, run_dir)

@@ -10,6 +10,8 @@ runs per curve in Figure 2 and 40 in Figure 3.
   GW-25, epsilon 0.5 against regular, 40 runs (option ``learning_time``: every run records the
   seconds of its learning work at each evaluation, see :mod:`gdpsr_agent.lab.runtime`). The
   paper's caption says GW-27; its text says GW-25, which is what runs.
+- ``paper``: the paper's learner on GW-25 as ``scripts/experiment`` ran it by default before
+  the suffix learner became the default (goal-directed epsilon 0.2 against regular, 10 runs).
 - Side studies on the paper's settings: ``fig2d-long`` (Figure 2 (d) to 2000 trajectories),
   ``epsilon-sweep`` (GW-25 over epsilon), ``gw47-epsilon`` and ``gw47-epsilon-long`` (GW-47
   with epsilon 0.5 as well).
@@ -47,6 +49,17 @@ for _name, _world, _plot in (
             "regular (uniform random)",
         },
     )
+register_preset(
+    "paper",
+    {
+        **_PAPER,
+        "world": "gw25",
+        "runs": 10,
+        "curves": [("adaptive", 0.2), ("regular", None)],
+        "description": "the paper's learner on GW-25: goal-directed (eps 0.2) vs regular, 10 "
+        "runs (what scripts/experiment ran by default before the suffix learner)",
+    },
+)
 register_preset(
     "fig3",
     {

@@ -180,7 +180,7 @@ class ExperimentSpec:
     """
 
     world: str = "gw25"
-    curves: list = field(default_factory=lambda: [("adaptive", 0.2), ("regular", None)])
+    curves: list = field(default_factory=lambda: [("suffix", 0.1), ("suffix-regular", None)])
     budget: int = 600
     eval_every: int = 50
     runs: int = 10

@@ -2,10 +2,11 @@
 
 Reads every trajectory of a gdpsr bag (``<checkpoint_dir>/bag`` of an agent run, or any
 ``bag_path``; a bag a crash left is fine, a truncated or corrupted one is refused), rebuilds the
-TPSR statistics, model and FQI policy with the agent's parameters recorded in the bag (any of
-them can be overridden), writes a checkpoint the agent node can resume from
-(``-p load_checkpoint:=PREFIX``), evaluates the greedy policy in the simulator and prints the
-numbers (also as JSON with ``--json``).
+learner's model and policy (the suffix learner's, or with ``preset=paper`` the TPSR statistics,
+model and FQI policy) with the agent's parameters recorded in the bag (any of them can be
+overridden; a bag recorded before presets existed is the paper's learner's), writes a
+checkpoint the agent node can resume from (``-p load_checkpoint:=PREFIX``), evaluates the greedy
+policy in the simulator and prints the numbers (also as JSON with ``--json``).
 """
 
 from __future__ import annotations
@@ -16,15 +17,16 @@ import sys
 import time
 from pathlib import Path
 
-from gdpsr_agent.params import LEARNER_PARAMS, learner_kwargs
+from gdpsr_agent.params import LEARNER_PARAMS, PRESET_DEFAULTS, SUFFIX_PARAMS, make_learner
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     """Command line of ``scripts/relearn``."""
     p = argparse.ArgumentParser(
         prog="scripts/relearn",
-        description="Relearn the TPSR model and FQI policy from a recorded bag alone; write a "
-        "checkpoint (PREFIX.npz + PREFIX.json) and print the policy's numbers.",
+        description="Relearn the model and policy from a recorded bag alone, with the "
+        "agent parameters it recorded; write a checkpoint (PREFIX.npz + PREFIX.json) and print "
+        "the policy's numbers.",
     )
     p.add_argument("bag", type=Path, help="bag folder (holds metadata.yaml and *.mcap)")
     p.add_argument(
@@ -49,7 +51,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         action="append",
         default=[],
         metavar="NAME=VALUE",
-        help="override an agent parameter, e.g. --set rank=4 --set fqi_iterations=50",
+        help="override an agent parameter, e.g. --set max_depth=4, or --set preset=paper "
+        "--set rank=4",
     )
     p.add_argument(
         "--world", default=None, help="world to evaluate in (default: the one recorded in the bag)"
@@ -75,27 +78,46 @@ def coerce(value: str):
     return value
 
 
-def bag_learner_kwargs(info: dict, overrides: list[str]) -> tuple[dict, dict]:
-    """GoalDirectedLearner arguments from the bag's recorded agent parameters."""
+#: Agent parameters --set accepts.
+SETTABLE = sorted({*LEARNER_PARAMS, *SUFFIX_PARAMS, "first_batch", "batch", "preset"})
+
+
+def bag_params(info: dict, overrides: list[str]) -> dict:
+    """The bag's recorded agent parameters with ``overrides`` (NAME=VALUE) applied.
+
+    A bag recorded before the ``preset`` parameter existed was the paper's learner's.
+    """
     params = dict(info.get("params") or {})
+    params.setdefault("preset", "paper")
     for item in overrides:
         name, sep, value = item.partition("=")
-        if not sep or name not in LEARNER_PARAMS and name not in ("first_batch", "batch"):
+        if not sep or name not in SETTABLE:
             raise SystemExit(
                 f"scripts/relearn: --set {item!r}: not NAME=VALUE of a learner "
-                f"parameter ({', '.join(sorted(LEARNER_PARAMS))}, first_batch, "
-                "batch)"
+                f"parameter ({', '.join(SETTABLE)})"
             )
         params[name] = coerce(value)
-    return learner_kwargs(params), params
+    return params
+
+
+def learner_numbers(learner) -> dict:
+    """What a learner's last plan is made of, for the printout."""
+    if hasattr(learner, "tpsr_"):
+        return {
+            "rank": int(learner.model_.k),
+            "singular_values": [round(float(v), 6) for v in learner.tpsr_.singular_values_],
+            "fqi_iterations": int(learner.fqi_.n_iter_),
+            "fqi_converged": bool(getattr(learner.fqi_, "converged_", False)),
+            "filter_faults": int(learner.n_faults_),
+            "nonfinite_transitions": int(learner.n_dropped_),
+        }
+    return {"contexts": int(learner.model_.n_nodes_), "horizon": int(learner.plan_.horizon)}
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run ``scripts/relearn``; return the exit code."""
     args = parse_args(argv)
     from gdpsr_agent.checkpoint import save_checkpoint
-    from gdpsr_agent.learner import GoalDirectedLearner
-    from gdpsr_agent.loop import evaluate
     from gdpsr_agent.recording import BagError, read_bag
 
     try:
@@ -108,13 +130,18 @@ def main(argv: list[str] | None = None) -> int:
     if not trajectories:
         print(f"scripts/relearn: {args.bag} holds no trajectory", file=sys.stderr)
         return 2
-    kwargs, params = bag_learner_kwargs(info, args.set)
-    learner = GoalDirectedLearner(int(info["n_actions"]), int(info["n_observations"]), **kwargs)
+    params = bag_params(info, args.set)
+    try:
+        learner = make_learner(params, int(info["n_actions"]), int(info["n_observations"]))
+    except ValueError as exc:
+        print(f"scripts/relearn: {exc}", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     if args.schedule == "once":
         learner.partial_fit(trajectories, plan=True)
     else:
-        first, batch = int(params.get("first_batch", 100)), int(params.get("batch", 10))
+        first = int(params.get("first_batch", PRESET_DEFAULTS[params["preset"]]["first_batch"]))
+        batch = int(params.get("batch", 10))
         learner.partial_fit(trajectories[:first], plan=True)
         for i in range(first, len(trajectories), batch):
             learner.partial_fit(trajectories[i : i + batch], plan=True)
@@ -130,13 +157,9 @@ def main(argv: list[str] | None = None) -> int:
         "trajectories": n,
         "files": contents.files,
         "world": info.get("world"),
+        "preset": params["preset"],
         "iterations": int(learner.n_plans_),
-        "rank": int(learner.model_.k),
-        "singular_values": [round(float(v), 6) for v in learner.tpsr_.singular_values_],
-        "fqi_iterations": int(learner.fqi_.n_iter_),
-        "fqi_converged": bool(getattr(learner.fqi_, "converged_", False)),
-        "filter_faults": int(learner.n_faults_),
-        "nonfinite_transitions": int(learner.n_dropped_),
+        **learner_numbers(learner),
         "learn_seconds": round(seconds, 3),
         "checkpoint": prefix,
         "success_in_bag": round(sum(t.terminal for t in trajectories) / len(trajectories), 4),
@@ -148,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
 
         max_steps = int(info.get("max_steps") or 0) or None
         pomdp = load_world(world, max_steps=max_steps) if max_steps else load_world(world)
-        success = evaluate(pomdp, learner.model_, learner.q_, args.eval_episodes, args.seed)
+        success = learner.success_rate(pomdp, args.eval_episodes, args.seed)
         k = round(success * args.eval_episodes)
         lo, hi = wilson_interval(k, args.eval_episodes)
         numbers.update(

@@ -1,11 +1,18 @@
-"""The agent node: learns a TPSR model and an FQI policy while acting in an environment node.
+"""The agent node: learns a predictive model and a policy while acting in an environment node.
+
+The learner is the ``preset``'s: by default a suffix-tree model of the action-outcome history
+planned by value iteration (:class:`~gdpsr_agent.suffix_learner.SuffixLearner`); with
+``preset:=paper`` the paper's TPSR + fitted Q iteration
+(:class:`~gdpsr_agent.learner.GoalDirectedLearner`) with the paper's settings.
 
 Acting (``control`` callback group): asks ``env/describe`` for the world's sizes, then runs
-episodes over ``action``/``observation`` — filtering the TPSR state with the current model at
-every step, choosing with the behaviour policy (uniform random before the first model, then
-epsilon-greedy), publishing :class:`FilterState`. Learning (a worker thread of its own, next to
-the single-threaded executor): every N_i completed trajectories (100, then 10) it relearns
-(online TPSR) and replans (FQI) while episodes continue on the old model; the new model and
+episodes over ``action``/``observation`` — tracking the state with the installed policy at
+every step (the suffix context, or the filtered TPSR state), choosing with the behaviour
+policy (epsilon-greedy; before the first policy a persistent random walk for the suffix
+learner, uniform random for the paper's), publishing :class:`FilterState`. Learning (a worker
+thread of its own, next to the single-threaded executor): every N_i completed trajectories
+(``first_batch``, then ``batch``) it relearns and replans while episodes continue on the old
+policy; the new model and
 policy are swapped in atomically between episodes and published as a latched
 :class:`PolicySnapshot`, with a latched :class:`LearningStatus`. Services ``agent/save`` and
 ``agent/load`` write and read checkpoints (``.npz`` + ``.json``, loaded with
@@ -13,13 +20,14 @@ policy are swapped in atomically between episodes and published as a latched
 of trajectories as a goal, with feedback, cancel (stop after the episode, save) and a result
 (:mod:`gdpsr_agent.ros.actions`).
 
-Run: ``scripts/run gdpsr_agent agent_node --ros-args -p mode:=adaptive -p epsilon:=0.2``
+Run: ``scripts/run gdpsr_agent agent_node`` (``--ros-args -p preset:=paper`` for the paper's)
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -27,8 +35,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.qos import QoSProfile
 
 from gdpsr_agent.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from gdpsr_agent.learner import GoalDirectedLearner
-from gdpsr_agent.params import learner_kwargs
+from gdpsr_agent.params import PRESET_DEFAULTS, PRESETS, make_learner
 from gdpsr_agent.recorder import BagWriter, trajectory_messages
 from gdpsr_agent.recording import ACTION_TYPE, OBSERVATION_TYPE, QosDict, qos_profile
 from gdpsr_agent.resume import merged, plan_resume
@@ -93,6 +100,16 @@ def bag_qos(profile: QoSProfile) -> QosDict:
 
 PARAMS = (
     ParamSpec(
+        "preset",
+        "default",
+        "Which learner, with its settings: default (a suffix-tree model of the action-outcome "
+        "history, planned by value iteration) or paper (the paper's TPSR + fitted Q "
+        "iteration). Also the default of epsilon and first_batch: 0.1 and 10 (default), 0.2 "
+        "and 100 (paper). Parameters of the other learner are ignored.",
+        one_of(list(PRESETS)),
+        read_only=True,
+    ),
+    ParamSpec(
         "mode",
         "adaptive",
         "adaptive: epsilon-greedy around the learned policy (the "
@@ -103,15 +120,17 @@ PARAMS = (
     ),
     ParamSpec(
         "epsilon",
-        0.2,
+        PRESET_DEFAULTS["default"]["epsilon"],
         "Exploration of the epsilon-greedy behaviour policy: 1-eps on the "
-        "greedy action, eps/(|A|-1) on each other. Changeable at run time.",
+        "greedy action, eps/(|A|-1) on each other. Default: the preset's (0.1; paper 0.2). "
+        "Changeable at run time.",
         in_range(0.0, 1.0),
     ),
     ParamSpec(
         "first_batch",
-        100,
-        "Trajectories before the first learning iteration (N_1).",
+        PRESET_DEFAULTS["default"]["first_batch"],
+        "Trajectories before the first learning iteration (N_1). Default: the preset's "
+        "(10; paper 100).",
         in_range(1, 10**7),
         read_only=True,
     ),
@@ -123,16 +142,61 @@ PARAMS = (
         read_only=True,
     ),
     ParamSpec(
+        "max_depth",
+        3,
+        "Suffix learner: longest context, in tokens (action-outcome pairs and the start).",
+        in_range(1, 50),
+        read_only=True,
+    ),
+    ParamSpec(
+        "smoothing",
+        4.0,
+        "Suffix learner: Dirichlet weight of a context's shorter suffix in its predictions "
+        "(larger: trust long contexts later).",
+        in_range(0.0, 1e6, lo_open=True),
+        read_only=True,
+    ),
+    ParamSpec(
+        "sticky",
+        True,
+        "Suffix learner: behaviour breaks exact ties towards the previous action (a "
+        "persistent random walk where the plan knows nothing, e.g. before the first reward).",
+        read_only=True,
+    ),
+    ParamSpec(
+        "bonus",
+        0.0,
+        "Suffix learner: weight of the count-based exploration bonus of the behaviour (0: none).",
+        in_range(0.0, 1e6),
+        read_only=True,
+    ),
+    ParamSpec(
+        "timed",
+        False,
+        "Suffix learner: also use contexts stamped with the step number.",
+        read_only=True,
+    ),
+    ParamSpec(
         "max_history",
         6,
-        "Longest history L_H of the TPSR statistics.",
+        "Paper's learner: longest history L_H of the TPSR statistics.",
         in_range(0, 50),
         read_only=True,
     ),
     ParamSpec(
-        "max_test", 4, "Longest test L_T of the TPSR statistics.", in_range(1, 50), read_only=True
+        "max_test",
+        4,
+        "Paper's learner: longest test L_T of the TPSR statistics.",
+        in_range(1, 50),
+        read_only=True,
     ),
-    ParamSpec("rank", 3, "Dimension k of the TPSR state.", in_range(1, 100), read_only=True),
+    ParamSpec(
+        "rank",
+        3,
+        "Paper's learner: dimension k of the TPSR state.",
+        in_range(1, 100),
+        read_only=True,
+    ),
     ParamSpec(
         "estimator",
         "product",
@@ -158,7 +222,11 @@ PARAMS = (
         read_only=True,
     ),
     ParamSpec(
-        "gamma", 0.95, "Discount factor of fitted Q iteration.", in_range(0.0, 1.0), read_only=True
+        "gamma",
+        0.95,
+        "Discount factor of the planner (value iteration or fitted Q iteration).",
+        in_range(0.0, 1.0),
+        read_only=True,
     ),
     ParamSpec(
         "fqi_iterations",
@@ -272,17 +340,28 @@ PARAMS = (
 )
 
 
+def preset_params(preset: str) -> tuple[ParamSpec, ...]:
+    """:data:`PARAMS` with the defaults of ``preset`` (``params.PRESET_DEFAULTS``)."""
+    defaults = {"preset": preset, **PRESET_DEFAULTS[preset]}
+    return tuple(replace(s, default=defaults.get(s.name, s.default)) for s in PARAMS)
+
+
 class AgentNode(EpisodeNode):
-    """ROS 2 adapter around :class:`AgentSession` and :class:`GoalDirectedLearner`."""
+    """ROS 2 adapter around :class:`AgentSession` and the preset's learner."""
 
     def __init__(self) -> None:
         super().__init__("gdpsr_agent")
-        self.p: dict[str, Any] = declare_validated(self, PARAMS, self._on_parameters)
+        # The preset is read first: it sets the defaults of the parameters declared after it.
+        preset = declare_validated(self, PARAMS[:1])["preset"]
+        self.p: dict[str, Any] = {
+            "preset": preset,
+            **declare_validated(self, preset_params(preset)[1:], self._on_parameters),
+        }
         # self._lock guards the session; the learner is only touched by the learning thread
         # and by save/load, which take the learning lock first.
         self._learn_lock = threading.Lock()
         self._service_group = MutuallyExclusiveCallbackGroup()
-        self.learner: GoalDirectedLearner | None = None
+        self.learner: Any = None  # the preset's learner, once the world is known
         self._announced_done = False
         self._last_status = 0.0
         self._status_stale = False
@@ -331,8 +410,9 @@ class AgentNode(EpisodeNode):
             self, "learning", self.diagnose, callback_group=self._service_group
         )
         self.get_logger().info(
-            f"agent ready: mode={self.p['mode']} epsilon={self.p['epsilon']} "
-            f"rank={self.p['rank']} seed={self.p['seed']}; waiting for {itf.DESCRIBE_SERVICE}"
+            f"agent ready: preset={preset} ({self._learner_name()}) mode={self.p['mode']} "
+            f"epsilon={self.p['epsilon']} seed={self.p['seed']}; waiting for "
+            f"{itf.DESCRIBE_SERVICE}"
         )
         self._learn_server = LearnServer(self)  # agent/learn: start, watch, stop a budget
         self._markers = EpisodeMarkers(self)  # agent/markers behind publish_markers (default off)
@@ -467,9 +547,7 @@ class AgentNode(EpisodeNode):
     def make_session(self, d: DescribeEnv.Response) -> AgentSession:
         """Create the session and the learner for the described world."""
         p = self.p
-        self.learner = GoalDirectedLearner(
-            int(d.n_actions), int(d.n_observations), **learner_kwargs(p)
-        )
+        self.learner = make_learner(p, int(d.n_actions), int(d.n_observations))
         return AgentSession(
             d.n_actions,
             d.n_observations,
@@ -483,6 +561,7 @@ class AgentNode(EpisodeNode):
             max_trajectories=p["max_trajectories"],
             seed=p["seed"],
             sync=p["sync_learning"],
+            initial=self.learner.acting_policy(),
         )
 
     def on_session(self) -> None:
@@ -573,23 +652,24 @@ class AgentNode(EpisodeNode):
             batch, plan = due
             learner = self.learner
             learner.partial_fit(batch, plan=plan)
-            policy = None
-            if plan:
-                policy = InstalledPolicy(
-                    learner.model_, learner.q_, learner.n_plans_, learner.n_trajectories_
-                )
+            policy = learner.acting_policy() if plan else None
             with self._lock:
                 self.session.learned(policy)
                 if policy is not None:
                     self._faults_total += self._iteration_faults(learner)
                     self._publish_policy(policy)
                     t = learner.timings_
+                    if hasattr(learner, "fqi_"):
+                        model = (
+                            f"FQI {learner.fqi_.n_iter_} iterations, "
+                            f"filter faults {self._iteration_faults(learner)} "
+                            f"(live {self.session.filter_faults})"
+                        )
+                    else:
+                        model = f"{learner.model_.n_nodes_} contexts"
                     self.get_logger().info(
                         f"iteration {policy.iteration}: {policy.n_trajectories} trajectories, "
-                        f"relearn {t['relearn']:.2f} s, replan {t['replan']:.2f} s, "
-                        f"FQI {learner.fqi_.n_iter_} iterations, "
-                        f"filter faults {self._iteration_faults(learner)} "
-                        f"(live {self.session.filter_faults})"
+                        f"relearn {t['relearn']:.2f} s, replan {t['replan']:.2f} s, {model}"
                     )
                 self._publish_status()
                 if self.session.episode is None:
@@ -645,8 +725,12 @@ class AgentNode(EpisodeNode):
     def status(self) -> LearningStatus:
         """Return the current learning status."""
         with self._lock:
+            tpsr = self.p["preset"] == "paper"
             msg = LearningStatus(
-                mode=self.p["mode"], epsilon=float(self.p["epsilon"]), rank=int(self.p["rank"])
+                mode=self.p["mode"],
+                epsilon=float(self.p["epsilon"]),
+                rank=int(self.p["rank"]) if tpsr else 0,
+                learner=LearningStatus.LEARNER_TPSR if tpsr else LearningStatus.LEARNER_SUFFIX,
             )
             msg.header.stamp = self.get_clock().now().to_msg()
             s, learner = self.session, self.learner
@@ -657,15 +741,21 @@ class AgentNode(EpisodeNode):
             msg.n_dropped_episodes = s.dropped
             msg.done = s.finished
             if learner is not None and learner.is_planned:
-                msg.singular_values = [float(v) for v in learner.tpsr_.singular_values_]
-                msg.fqi_iterations = int(learner.fqi_.n_iter_) if hasattr(learner, "fqi_") else 0
-                msg.fqi_converged = bool(
-                    getattr(getattr(learner, "fqi_", None), "converged_", False)
-                )
                 msg.relearn_seconds = float(learner.timings_["relearn"])
                 msg.replan_seconds = float(learner.timings_["replan"])
-                msg.filter_faults = self._iteration_faults(learner)
-                msg.filter_faults_total = int(self._faults_total)
+                if hasattr(learner, "tpsr_"):  # the paper's learner
+                    msg.learner = LearningStatus.LEARNER_TPSR
+                    msg.rank = int(learner.model_.k)
+                    msg.singular_values = [float(v) for v in learner.tpsr_.singular_values_]
+                    fqi = getattr(learner, "fqi_", None)
+                    msg.fqi_iterations = int(fqi.n_iter_) if fqi is not None else 0
+                    msg.fqi_converged = bool(getattr(fqi, "converged_", False))
+                    msg.filter_faults = self._iteration_faults(learner)
+                    msg.filter_faults_total = int(self._faults_total)
+                else:
+                    msg.learner = LearningStatus.LEARNER_SUFFIX
+                    msg.rank = 0
+                    msg.n_contexts = int(learner.model_.n_nodes_)
             if s.evaluations:
                 n, success = s.evaluations[-1]
                 msg.last_success = float(success)
@@ -736,8 +826,11 @@ class AgentNode(EpisodeNode):
             r.messages.append(f"waiting for {itf.DESCRIBE_SERVICE}")
         return r
 
+    def _learner_name(self) -> str:
+        return "TPSR + FQI" if self.p["preset"] == "paper" else "suffix model + value iteration"
+
     @staticmethod
-    def _iteration_faults(learner: GoalDirectedLearner) -> int:
+    def _iteration_faults(learner: Any) -> int:
         """Normaliser faults plus non-finite transitions (dropped) of the last replan."""
         return int(getattr(learner, "n_faults_", 0)) + int(getattr(learner, "n_dropped_", 0))
 
@@ -757,7 +850,7 @@ class AgentNode(EpisodeNode):
         return self._install_checkpoint(prefix, learner, trajectories)
 
     def _install_checkpoint(
-        self, prefix: str, learner: GoalDirectedLearner, trajectories: list
+        self, prefix: str, learner: Any, trajectories: list
     ) -> tuple[int, int]:
         with self._lock:
             s = self.session
@@ -766,9 +859,15 @@ class AgentNode(EpisodeNode):
                     f"checkpoint is for {learner.n_actions} actions and {learner.n_observations} "
                     f"observations; this world has {s.n_actions} and {s.n_observations}"
                 )
+            if type(learner) is not type(self.learner):
+                self.get_logger().warning(
+                    f"{prefix} holds a {type(learner).__name__}, not the preset's "
+                    f"{type(self.learner).__name__} ({self.p['preset']}): resuming with its own"
+                )
             self.learner = learner
             if s.episode is not None:
                 self._connected = False  # the env is mid-episode: re-sync (reset) first
+            s.initial = None if learner.is_planned else learner.acting_policy()
             s.restore(trajectories, learner)
             self._recording = None
             self._announced_done = False  # the budget counts from the loaded trajectories
@@ -776,11 +875,7 @@ class AgentNode(EpisodeNode):
                 f"loaded {prefix}: {s.n_trajectories} trajectories, iteration {s.iteration}"
             )
             if learner.is_planned:
-                self._publish_policy(
-                    InstalledPolicy(
-                        learner.model_, learner.q_, learner.n_plans_, learner.n_trajectories_
-                    )
-                )
+                self._publish_policy(learner.acting_policy())
             self._publish_status()
             self.kick()
             return s.n_trajectories, s.iteration

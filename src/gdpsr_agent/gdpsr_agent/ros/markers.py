@@ -5,7 +5,8 @@ For every cell visited in the current episode (the latest visit wins) the array 
 * ns ``cell``: a flat disc coloured by the one-step predicted probability
   ``p(o_t | h_{t-1}, a_t)`` of the observation the agent received on arriving there
   (red = 0, yellow = 0.5, green = 1; grey at the start cell and when the model that filtered
-  the state is not known), from the TPSR model of the latched ``policy`` snapshot;
+  the state is not known), from the TPSR model of the latched ``policy`` snapshot (the paper's
+  learner; grey with the suffix learner, whose snapshot carries values, not predictions);
 * ns ``greedy``: an arrow in the direction of the greedy action ``argmax_a Q(b_t, a)`` chosen
   from there (gridworlds with the four actions N, E, S, W only; none before the first policy);
 * ns ``prob``: the probability as text.
@@ -41,6 +42,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
+from gdpsr_agent.acting import TPSRPolicy
 from gdpsr_agent.ros.snapshot import snapshot_to_policy
 from gdpsr_agent.tpsr import TPSRModel
 from gdpsr_env.ros import interface as itf
@@ -386,8 +388,9 @@ class EpisodeMarkers:
         except ValueError as exc:
             self.node.get_logger().warning(f"markers: policy snapshot ignored: {exc}")
             return
-        self.track.set_model(policy.iteration, policy.model)
-        self._dirty = True
+        if isinstance(policy, TPSRPolicy):  # the belief view needs a TPSR filter
+            self.track.set_model(policy.iteration, policy.model)
+            self._dirty = True
 
     def _on_timer(self) -> None:
         if not self._dirty:

@@ -141,10 +141,10 @@ class PolicyRunnerNode(EpisodeNode):
             self.get_logger().error(f"rejected policy snapshot: {exc}")
             return
         with self._lock:
-            if self.session is not None and (
-                policy.model.n_actions,
-                policy.model.n_observations,
-            ) != (self.session.n_actions, self.session.n_observations):
+            if self.session is not None and (policy.n_actions, policy.n_observations) != (
+                self.session.n_actions,
+                self.session.n_observations,
+            ):
                 self.rejected_snapshots += 1
                 self.get_logger().error("rejected policy snapshot: sizes do not match the world")
                 return

@@ -1,8 +1,10 @@
 """Conversions between learned policies and :class:`gdpsr_msgs.msg.PolicySnapshot`.
 
-A snapshot is self-contained: the TPSR model and the Q ensemble as flat arrays, so a
-subscriber acts with numpy alone. ``snapshot_to_policy`` validates everything it reads: a
-malformed snapshot raises ``ValueError`` and nothing is installed.
+A snapshot is self-contained: the TPSR model and the Q ensemble (a
+:class:`~gdpsr_agent.acting.TPSRPolicy`), or the suffix tree's contexts and action values (a
+:class:`~gdpsr_agent.suffix.SuffixPolicy`), as flat arrays, so a subscriber acts with numpy
+alone. ``snapshot_to_policy`` validates everything it reads: a malformed snapshot raises
+``ValueError`` and nothing is installed.
 """
 
 from __future__ import annotations
@@ -11,21 +13,43 @@ from array import array
 
 import numpy as np
 
+from gdpsr_agent.acting import InstalledPolicy, TPSRPolicy
 from gdpsr_agent.forest import FlatForest
-from gdpsr_agent.session import InstalledPolicy
+from gdpsr_agent.suffix import START, SuffixPlan, SuffixPolicy, time_token
 from gdpsr_agent.tpsr import TPSRModel
 from gdpsr_msgs.msg import PolicySnapshot
+
+#: Snapshots larger than this many action values are refused (a corrupt or hostile length).
+MAX_ACTION_VALUES = 200_000_000
 
 
 def policy_to_snapshot(policy: InstalledPolicy, discount: float) -> PolicySnapshot:
     """Return the snapshot message of ``policy`` (header stamp left to the caller)."""
-    m, f = policy.model, policy.forest
     msg = PolicySnapshot()
     msg.iteration = int(policy.iteration)
     msg.n_trajectories = int(policy.n_trajectories)
+    msg.n_actions = int(policy.n_actions)
+    msg.n_observations = int(policy.n_observations)
+    msg.discount = float(discount)
+    if isinstance(policy, SuffixPolicy):
+        msg.learner = PolicySnapshot.LEARNER_SUFFIX
+        msg.max_depth = int(policy.max_depth)
+        msg.timed = bool(policy.timed)
+        msg.horizon = int(policy.plan.horizon)
+        lengths = np.fromiter(map(len, policy.contexts), dtype=np.int64)
+        msg.context_offsets = array(
+            "I", np.concatenate([[0], np.cumsum(lengths)]).astype(np.uint32).tobytes()
+        )
+        msg.context_tokens = _int64s(
+            np.fromiter((t for c in policy.contexts for t in c), np.int64, int(lengths.sum()))
+        )
+        msg.action_values = _doubles(policy.plan.q)
+        return msg
+    if not isinstance(policy, TPSRPolicy):
+        raise TypeError(f"no snapshot form for {type(policy).__name__}")
+    msg.learner = PolicySnapshot.LEARNER_TPSR
+    m, f = policy.model, policy.forest
     msg.rank = m.k
-    msg.n_actions = m.n_actions
-    msg.n_observations = m.n_observations
     msg.b1 = _doubles(m.b1)
     msg.b_inf = _doubles(m.b_inf)
     msg.operators = _doubles(m.B)
@@ -38,7 +62,6 @@ def policy_to_snapshot(policy: InstalledPolicy, discount: float) -> PolicySnapsh
     msg.feature = _int64s(f.feature)
     msg.threshold = _doubles(f.threshold)
     msg.value = _doubles(f.value)
-    msg.discount = float(discount)
     return msg
 
 
@@ -59,6 +82,11 @@ def _int64s(a: np.ndarray) -> array:
 
 def snapshot_to_policy(msg: PolicySnapshot) -> InstalledPolicy:
     """Rebuild the policy of a snapshot; raise ``ValueError`` if it is inconsistent."""
+    learner = str(msg.learner) or PolicySnapshot.LEARNER_TPSR
+    if learner == PolicySnapshot.LEARNER_SUFFIX:
+        return _suffix_policy(msg)
+    if learner != PolicySnapshot.LEARNER_TPSR:
+        raise ValueError(f"snapshot of an unknown learner {learner!r}")
     k, n_a, n_o = int(msg.rank), int(msg.n_actions), int(msg.n_observations)
     if k < 1 or n_a < 1 or n_o < 1:
         raise ValueError(f"snapshot has rank {k}, {n_a} actions, {n_o} observations")
@@ -84,4 +112,41 @@ def snapshot_to_policy(msg: PolicySnapshot) -> InstalledPolicy:
         threshold=np.asarray(msg.threshold, dtype=np.float64),
         value=np.asarray(msg.value, dtype=np.float64),
     )
-    return InstalledPolicy(model, forest, int(msg.iteration), int(msg.n_trajectories))
+    return TPSRPolicy(model, forest, int(msg.iteration), int(msg.n_trajectories))
+
+
+def _suffix_policy(msg: PolicySnapshot) -> SuffixPolicy:
+    """The suffix policy of a snapshot, every array checked against the others."""
+    n_a, n_o = int(msg.n_actions), int(msg.n_observations)
+    depth, horizon = int(msg.max_depth), int(msg.horizon)
+    if n_a < 1 or n_o < 1 or depth < 1 or horizon < 1:
+        raise ValueError(
+            f"snapshot has {n_a} actions, {n_o} observations, depth {depth}, horizon {horizon}"
+        )
+    offsets = np.asarray(msg.context_offsets, dtype=np.int64)
+    tokens = np.asarray(msg.context_tokens, dtype=np.int64)
+    if offsets.size < 2 or offsets[0] != 0 or offsets[-1] != tokens.size:
+        raise ValueError("snapshot context offsets do not cover its tokens")
+    lengths = np.diff(offsets)
+    if np.any(lengths < 0) or np.any(lengths > depth + int(bool(msg.timed))) or lengths[0]:
+        raise ValueError("snapshot contexts are out of order, too long, or node 0 is not empty")
+    lowest = time_token(horizon) if msg.timed else START
+    if tokens.size and (tokens.min() < lowest or tokens.max() >= n_a * 2 * n_o):
+        raise ValueError("snapshot has context tokens outside the alphabet")
+    n_nodes = lengths.size
+    expected = (horizon + 1) * n_nodes * n_a
+    if expected > MAX_ACTION_VALUES or len(msg.action_values) != expected:
+        raise ValueError(
+            f"snapshot has {len(msg.action_values)} action values, expected {expected}"
+        )
+    q = np.asarray(msg.action_values, dtype=np.float64).reshape(horizon + 1, n_nodes, n_a)
+    if not np.all(np.isfinite(q)):
+        raise ValueError("snapshot has non-finite action values")
+    flat = tokens.tolist()
+    contexts = tuple(tuple(flat[a:b]) for a, b in zip(offsets[:-1], offsets[1:], strict=True))
+    if len(set(contexts)) != n_nodes:
+        raise ValueError("snapshot has a context twice")
+    return SuffixPolicy(
+        contexts, SuffixPlan(q, q, horizon), n_o, depth, bool(msg.timed),
+        int(msg.iteration), int(msg.n_trajectories),
+    )  # fmt: skip

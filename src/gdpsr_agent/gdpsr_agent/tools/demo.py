@@ -18,6 +18,7 @@ from pathlib import Path
 
 import yaml
 
+from gdpsr_agent.params import PRESET_DEFAULTS, PRESETS
 from gdpsr_agent.ros.status_client import StatusClient
 from gdpsr_agent.tools.launch import ROOT, Launch
 
@@ -35,13 +36,25 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--world", default="gw25", help="gw25, gw47, tiger, or a .map/.pomdp path (default gw25)"
     )
     p.add_argument(
+        "--preset",
+        default="default",
+        choices=list(PRESETS),
+        help="the agent's learner: default (a suffix-tree model planned by value iteration) or "
+        "paper (the paper's TPSR + fitted Q iteration, with its settings). Default: default",
+    )
+    p.add_argument(
         "--mode",
         default="adaptive",
         choices=["adaptive", "regular"],
         help="adaptive: goal-directed epsilon-greedy sampling (the paper); regular: "
         "uniform random sampling (the baseline). Default adaptive",
     )
-    p.add_argument("--epsilon", type=float, default=0.2, help="exploration (default 0.2)")
+    p.add_argument(
+        "--epsilon",
+        type=float,
+        default=None,
+        help="exploration (default: the preset's, 0.1; paper 0.2)",
+    )
     p.add_argument(
         "--budget", type=int, default=600, help="training trajectories (default 600, the paper's)"
     )
@@ -58,7 +71,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         default=100,
         help="episodes per evaluation, and for the final runner evaluation",
     )
-    p.add_argument("--fqi-iterations", type=int, default=100, help="FQI iterations (100)")
+    p.add_argument(
+        "--fqi-iterations",
+        type=int,
+        default=None,
+        help="FQI iterations of the paper's learner (default 100)",
+    )
     p.add_argument("--out", type=Path, default=None, help="output folder (runs/<timestamp>)")
     p.add_argument(
         "--timeout",
@@ -67,23 +85,37 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="give up after this many seconds (default 3600)",
     )
     args = p.parse_args(argv)
+    if args.epsilon is None:
+        args.epsilon = PRESET_DEFAULTS[args.preset]["epsilon"]
     if args.budget < 1 or not 0.0 <= args.epsilon <= 1.0:
         p.error("--budget must be >= 1 and --epsilon in [0, 1]")
     return args
 
 
+#: What each preset's learner is, in the printout.
+LEARNER_NAMES = {"default": "suffix model + value iteration", "paper": "TPSR + FQI (paper)"}
+
+
 def write_params(path: Path, args: argparse.Namespace, run_dir: Path) -> None:
-    """Write the nodes' params YAML for this run."""
+    """Write the nodes' params YAML for this run.
+
+    ``args``: ``world``, ``seed``, ``mode``, ``budget``, ``eval_every``, ``eval_episodes`` and
+    optionally ``preset`` (default: the default learner), ``epsilon`` and ``fqi_iterations``
+    (None: the preset's), ``sync_learning``, ``first_batch`` and ``bag_path``.
+    """
+    agent = {"preset": str(getattr(args, "preset", None) or "default"), "mode": args.mode}
+    if getattr(args, "epsilon", None) is not None:
+        agent["epsilon"] = float(args.epsilon)
+    if getattr(args, "fqi_iterations", None) is not None:
+        agent["fqi_iterations"] = int(args.fqi_iterations)
     params = {
         "/**/gdpsr_env": {"ros__parameters": {"world": str(args.world), "seed": args.seed}},
         "/**/gdpsr_agent": {
             "ros__parameters": {
-                "mode": args.mode,
-                "epsilon": float(args.epsilon),
+                **agent,
                 "max_trajectories": args.budget,
                 "eval_every": args.eval_every,
                 "eval_episodes": args.eval_episodes,
-                "fqi_iterations": args.fqi_iterations,
                 "seed": args.seed,
                 # simulated world: the schedule of Algorithm 1 (acting waits for each relearn)
                 "sync_learning": bool(getattr(args, "sync_learning", True)),
@@ -127,8 +159,9 @@ def main(argv: list[str] | None = None) -> int:
     params = run_dir / "params.yaml"
     write_params(params, args, run_dir)
     print(
-        f"gdpsr demo: world {args.world}, mode {args.mode}, epsilon {args.epsilon}, budget "
-        f"{args.budget} trajectories, seed {args.seed}\noutput: {run_dir}",
+        f"gdpsr demo: world {args.world}, learner {LEARNER_NAMES[args.preset]} (preset "
+        f"{args.preset}), mode {args.mode}, epsilon {args.epsilon}, budget {args.budget} "
+        f"trajectories, seed {args.seed}\noutput: {run_dir}",
         flush=True,
     )
 
@@ -188,12 +221,16 @@ def main(argv: list[str] | None = None) -> int:
 
         oracle = oracle_values(args.world, random=True)
         final = (args.budget, r.success_rate) if r is not None else None
-        title = f"{args.world}: {args.mode}, epsilon {args.epsilon}, seed {args.seed}"
+        title = (
+            f"{args.world}: {LEARNER_NAMES[args.preset]}, {args.mode}, epsilon {args.epsilon}, "
+            f"seed {args.seed}"
+        )
         from gdpsr_agent.lab.plots import plot_learning_curve
 
         plot_learning_curve(run_dir / "learning_curve.png", points, final, oracle, title)
         summary = {
             "world": str(args.world),
+            "preset": args.preset,
             "mode": args.mode,
             "epsilon": args.epsilon,
             "budget": args.budget,

@@ -97,7 +97,10 @@ def build(statuses: Sequence[Any], env_status: Any | None) -> Group:
         s = statuses[-1]
         t = _table()
         state = "done (budget reached)" if s.done else "learning"
-        t.add_row("agent", f"mode {s.mode}  epsilon {s.epsilon:.2f}  rank {s.rank}  [{state}]")
+        # statuses recorded before the learner field existed are the paper's learner's
+        suffix = getattr(s, "learner", "") == "suffix"
+        model = f"suffix model, {s.n_contexts} contexts" if suffix else f"TPSR rank {s.rank}"
+        t.add_row("agent", f"mode {s.mode}  epsilon {s.epsilon:.2f}  {model}  [{state}]")
         t.add_row(
             "iteration",
             f"{s.iteration}   trajectories {s.n_trajectories}   "
@@ -105,8 +108,13 @@ def build(statuses: Sequence[Any], env_status: Any | None) -> Group:
         )
         t.add_row(
             "timings",
-            f"relearn {s.relearn_seconds:.3f} s   replan {s.replan_seconds:.3f} s   "
-            f"FQI {s.fqi_iterations} iterations" + (" (converged)" if s.fqi_converged else ""),
+            f"relearn {s.relearn_seconds:.3f} s   replan {s.replan_seconds:.3f} s"
+            + (
+                ""
+                if suffix
+                else f"   FQI {s.fqi_iterations} iterations"
+                + (" (converged)" if s.fqi_converged else "")
+            ),
         )
         curve = success_curve(statuses)[-CURVE_POINTS:]
         if curve:
@@ -125,7 +133,9 @@ def build(statuses: Sequence[Any], env_status: Any | None) -> Group:
         else:
             t.add_row("success", "no evaluation yet")
         sv = [float(v) for v in s.singular_values]
-        if sv:
+        if suffix:
+            pass  # no TPSR: no singular values, no filter
+        elif sv:
             k = int(s.rank)
             shown = " ".join(f"{v:.3g}" for v in sv[:k])
             rest = " ".join(f"{v:.2g}" for v in sv[k : k + 5])
@@ -136,9 +146,11 @@ def build(statuses: Sequence[Any], env_status: Any | None) -> Group:
             )
         else:
             t.add_row("singular values", "no model yet")
-        t.add_row(
-            "filter faults", f"{s.filter_faults} last iteration, {s.filter_faults_total} total"
-        )
+        if not suffix:
+            t.add_row(
+                "filter faults",
+                f"{s.filter_faults} last iteration, {s.filter_faults_total} total",
+            )
         t.add_row("rejected", _counters(s.rejected_kinds, s.rejected_counts))
         parts.append(Panel(t, title="agent: learning_status", title_align="left"))
     else:

@@ -160,6 +160,7 @@ def _dds_steps(args, run_dir: Path, record: bool) -> dict:
     ns = argparse.Namespace(
         world="gw25",
         seed=args.seed,
+        preset="paper",
         mode="regular",
         epsilon=0.2,
         budget=n,

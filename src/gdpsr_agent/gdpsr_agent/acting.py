@@ -1,0 +1,133 @@
+"""What acting needs of a learned policy, one episode at a time: the installed-policy interface.
+
+An :class:`InstalledPolicy` is a frozen result of one learning iteration: it tracks an
+episode's state from its actions and observations and gives the action values there. The
+agent's session (:mod:`gdpsr_agent.session`), the policy runner and the policy snapshot
+message all act through it, so a learner only has to say how its state moves and what it is
+worth:
+
+- :class:`TPSRPolicy`: the paper's, a TPSR filter and an FQI tree ensemble over its states;
+- :class:`~gdpsr_agent.suffix.SuffixPolicy`: a suffix-tree context and its planned values.
+
+Policies are immutable once made: the learner goes on learning in another thread while
+episodes act on the policy it installed.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from gdpsr_agent.forest import FlatForest
+from gdpsr_agent.fqi import q_values_flat
+from gdpsr_agent.tpsr import TPSRModel
+
+__all__ = ["InstalledPolicy", "TPSRPolicy", "sticky_ties"]
+
+
+class InstalledPolicy(ABC):
+    """A learned policy as the acting side uses it, one episode at a time.
+
+    Attributes
+    ----------
+    iteration : int
+        Learning iteration that made it (0: not learned yet, e.g. the exploration before
+        the first batch).
+    n_trajectories : int
+        Trajectories it was learned from.
+    n_actions, n_observations : int
+        Of the world it was learned on.
+    sticky : bool
+        Behaviour breaks exact ties of the values towards the episode's previous action
+        (see :func:`sticky_ties`).
+
+    """
+
+    iteration: int
+    n_trajectories: int
+    n_actions: int
+    n_observations: int
+    sticky: bool = False
+
+    @abstractmethod
+    def start(self) -> Any:
+        """The state of a new episode."""
+
+    @abstractmethod
+    def step(self, state: Any, action: int, observation: int, terminal: bool) -> tuple[Any, bool]:
+        """The state after one step, and whether the update failed (the state is then kept)."""
+
+    @abstractmethod
+    def values(self, state: Any, steps_taken: int, explore: bool = False) -> np.ndarray | None:
+        """``(n_actions,)`` action values after ``steps_taken`` steps; None: unusable state.
+
+        ``explore``: the behaviour's values (a learner may add optimism); the greedy policy
+        uses the plain ones.
+        """
+
+    @abstractmethod
+    def features(self, state: Any) -> np.ndarray:
+        """The state as numbers, for ``FilterState.state``."""
+
+
+def sticky_ties(q: np.ndarray, previous: np.ndarray) -> np.ndarray:
+    """Lift each row's ``previous`` action above its exact ties for the maximum (in place).
+
+    Where the values know nothing (every action tied, e.g. before any reward) a policy that
+    picks among maxima then repeats its last action: a persistent random walk, which travels
+    much farther in a step budget than a uniform one. Rows with ``previous < 0`` (an
+    episode's first step) are left alone. Returns ``q``.
+    """
+    rows = np.flatnonzero(previous >= 0)
+    if rows.size == 0:
+        return q
+    prev = previous[rows]
+    top = q[rows].max(axis=1)
+    tied = q[rows, prev] == top
+    # the smallest step above the maximum: it only decides between exact ties
+    q[rows[tied], prev[tied]] = np.nextafter(top[tied], np.inf)
+    return q
+
+
+@dataclass(frozen=True, eq=False)
+class TPSRPolicy(InstalledPolicy):
+    """A TPSR model and the Q ensemble planned on its states, learned at one iteration."""
+
+    model: TPSRModel
+    forest: FlatForest
+    iteration: int
+    n_trajectories: int
+
+    @property
+    def n_actions(self) -> int:
+        """Actions of the model."""
+        return int(self.model.n_actions)
+
+    @property
+    def n_observations(self) -> int:
+        """Observations of the model."""
+        return int(self.model.n_observations)
+
+    def start(self) -> np.ndarray:
+        """The model's initial state ``b1``."""
+        return np.array(self.model.b1, dtype=np.float64)
+
+    def step(
+        self, state: np.ndarray, action: int, observation: int, terminal: bool
+    ) -> tuple[np.ndarray, bool]:
+        """One filter update (a normaliser fault keeps the state)."""
+        new, fault = self.model.update(state, action, observation)
+        return new, bool(fault)
+
+    def values(self, state: np.ndarray, steps_taken: int, explore: bool = False):
+        """``Q(b, .)`` from the ensemble; None for a non-finite state."""
+        if not np.all(np.isfinite(state)):
+            return None
+        return q_values_flat(self.forest, state[None], self.n_actions)[0]
+
+    def features(self, state: np.ndarray) -> np.ndarray:
+        """The TPSR state itself."""
+        return np.array(state, dtype=np.float64)

@@ -25,6 +25,7 @@
     gamma: 0.95          # discount (both learners)
     # suffix learner (preset default)
     max_depth: 3         # longest context, in tokens
+    min_count: 1         # times a context is seen before it is a state
     smoothing: 4.0       # weight of the shorter context
     sticky: true         # ties broken towards the previous action
     bonus: 0.0           # count-based exploration bonus

@@ -54,7 +54,8 @@ LEARNER_PARAMS = {
 
 #: Agent parameters that are SuffixLearner arguments (agent name -> learner name).
 SUFFIX_PARAMS = {
-    "mode": "mode", "epsilon": "epsilon", "max_depth": "max_depth", "smoothing": "smoothing",
+    "mode": "mode", "epsilon": "epsilon", "max_depth": "max_depth", "min_count": "min_count",
+    "smoothing": "smoothing",
     "timed": "timed", "bonus": "bonus", "sticky": "sticky", "gamma": "gamma",
     "seed": "random_state",
 }  # fmt: skip

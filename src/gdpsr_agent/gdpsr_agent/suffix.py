@@ -68,6 +68,11 @@ class SuffixModel:
         token older than all others, so it is the first detail smoothing drops): a
         finite-horizon problem from a fixed start is not stationary, and the step number
         tells apart places whose recent pairs look alike.
+    min_count : int, default=1
+        A context is a state only once it has been seen this many times (its outcomes are
+        counted from the first time, and it smooths the predictions of longer contexts
+        before it is a state). Rare long contexts then do not split the states, so contexts
+        can be longer (as probabilistic suffix trees grow only where the data support it).
 
     Attributes
     ----------
@@ -91,12 +96,14 @@ class SuffixModel:
         max_depth: int = 3,
         smoothing: float = 4.0,
         timed: bool = False,
+        min_count: int = 1,
     ) -> None:
         self.n_actions = n_actions
         self.n_observations = n_observations
         self.max_depth = max_depth
         self.smoothing = smoothing
         self.timed = timed
+        self.min_count = min_count
 
     # ---------------------------------------------------------------------------- helpers
     @property
@@ -120,6 +127,7 @@ class SuffixModel:
         _positive_int(self.n_actions, "n_actions")
         _positive_int(self.n_observations, "n_observations")
         _positive_int(self.max_depth, "max_depth")
+        _positive_int(self.min_count, "min_count")
         smoothing = float(self.smoothing)
         if not np.isfinite(smoothing) or smoothing <= 0:
             raise ValueError(f"smoothing must be a positive number, got {self.smoothing!r}")
@@ -197,22 +205,32 @@ class SuffixModel:
         return self.partial_fit(trajectories)
 
     # ---------------------------------------------------------------------------- prediction
+    def active(self) -> np.ndarray:
+        """``(n_nodes_,)``: which nodes are states (seen at least ``min_count`` times).
+
+        A context is seen at least as often as any longer one ending with it, so the states
+        are closed under suffixes; the empty context always is one.
+        """
+        seen = self.counts_.sum(axis=(1, 2)) >= int(self.min_count)
+        seen[0] = True
+        return seen
+
     def node(self, context: tuple, step: int | None = None) -> int:
-        """The deepest node of the tree that is a suffix of ``context`` (its state).
+        """The deepest state of the tree that is a suffix of ``context``.
 
         With ``timed`` and the episode's ``step`` given, the step-stamped context is tried
         first.
         """
         if not hasattr(self, "index_"):
             raise ValueError("not fitted: call fit / partial_fit first")
-        index = self.index_
+        index, active = self.index_, self.active()
         if self.timed and step is not None:
             i = index.get((time_token(step), *context))
-            if i is not None:
+            if i is not None and active[i]:
                 return i
         for k in range(len(context), 0, -1):
             i = index.get(context[len(context) - k :])
-            if i is not None:
+            if i is not None and active[i]:
                 return i
         return 0
 
@@ -224,9 +242,9 @@ class SuffixModel:
         """
         table = np.tile(np.arange(self.n_nodes_, dtype=np.int64), (int(horizon) + 1, 1))
         if self.timed:
-            index = self.index_
+            index, active = self.index_, self.active()
             for i, key in enumerate(self.keys_):
-                if key and key[0] <= time_token(0):
+                if key and key[0] <= time_token(0) and active[i]:
                     t = time_token(0) - key[0]
                     if t <= horizon:
                         table[t, index[key[1:]]] = i
@@ -277,12 +295,13 @@ class SuffixModel:
         """``(n_nodes_, A, len(outcomes))`` state after each action and outcome.
 
         The successor of a node depends only on its newest ``max_depth - 1`` tokens, so it is
-        computed once per node of at most that depth, shortest first: the deepest node of
-        ``key + pair`` is that node if it exists, else the successor of ``key[1:]``.
+        computed once per node of at most that depth, shortest first: the deepest state of
+        ``key + pair`` is that node if it is a state, else the successor of ``key[1:]``.
         """
         outcomes = np.asarray(outcomes, dtype=np.int64)
         A, K = int(self.n_actions), int(self.max_depth)
         index, keys = self.index_, self.keys_
+        active = self.active()
         depth = self.depths()
         plain = np.fromiter(
             (not k or k[0] > time_token(0) for k in keys), dtype=bool, count=self.n_nodes_
@@ -298,7 +317,9 @@ class SuffixModel:
             for a in range(A):
                 for j, tok in enumerate(tokens[a]):
                     c = index.get((*key, tok))
-                    row[a, j] = c if c is not None else (base[a, j] if base is not None else 0)
+                    if c is None or not active[c]:
+                        c = base[a, j] if base is not None else 0
+                    row[a, j] = c
         stamped = time_token(0)
 
         def tail(k: tuple) -> int:
@@ -442,9 +463,13 @@ class SuffixPolicy(InstalledPolicy):
         cls, model: SuffixModel, plan: SuffixPlan, iteration: int, n_trajectories: int,
         sticky: bool = False,
     ) -> SuffixPolicy:  # fmt: skip
-        """The policy of ``plan``, made on ``model`` as it is now."""
+        """The policy of ``plan``, made on ``model`` as it is now (its states only)."""
+        keep = np.flatnonzero(model.active())
+        if keep.size < model.n_nodes_:
+            plan = SuffixPlan(plan.q[:, keep], plan.q_explore[:, keep], plan.horizon)
+        keys = model.keys_
         return cls(
-            tuple(model.keys_), plan, int(model.n_observations),
+            tuple(keys[i] for i in keep), plan, int(model.n_observations),
             int(model.max_depth), bool(model.timed), int(iteration), int(n_trajectories),
             bool(sticky),
         )  # fmt: skip

@@ -39,7 +39,7 @@ class SuffixLearner:
         plan; ``"regular"``: uniformly random behaviour, plan on demand.
     epsilon : float, default=0.1
         Exploration of the epsilon-greedy behaviour policy.
-    max_depth, smoothing, timed
+    max_depth, smoothing, timed, min_count
         Passed to :class:`~gdpsr_agent.suffix.SuffixModel`.
     bonus : float, default=0.0
         Weight of the count-based exploration bonus of the behaviour policy (the greedy policy
@@ -77,6 +77,7 @@ class SuffixLearner:
         max_depth: int = 3,
         smoothing: float = 4.0,
         timed: bool = False,
+        min_count: int = 1,
         bonus: float = 0.0,
         sticky: bool = True,
         gamma: float = 0.95,
@@ -90,6 +91,7 @@ class SuffixLearner:
         self.max_depth = max_depth
         self.smoothing = smoothing
         self.timed = timed
+        self.min_count = min_count
         self.bonus = bonus
         self.sticky = sticky
         self.gamma = gamma
@@ -104,6 +106,7 @@ class SuffixLearner:
         "max_depth",
         "smoothing",
         "timed",
+        "min_count",
         "bonus",
         "sticky",
         "gamma",
@@ -152,6 +155,7 @@ class SuffixLearner:
             max_depth=self.max_depth,
             smoothing=self.smoothing,
             timed=self.timed,
+            min_count=self.min_count,
         )
         self.model_._initialise()  # validates the model's parameters now
         self.trajectories_: list[Trajectory] = []
@@ -241,7 +245,7 @@ class SuffixLearner:
             if isinstance(seed, int | np.integer) and not isinstance(seed, bool)
             else None
         )
-        for key in ("n_actions", "n_observations", "max_depth"):
+        for key in ("n_actions", "n_observations", "max_depth", "min_count"):
             params[key] = int(params[key])
         for key in ("epsilon", "smoothing", "bonus", "gamma"):
             params[key] = float(params[key])

@@ -149,6 +149,14 @@ PARAMS = (
         read_only=True,
     ),
     ParamSpec(
+        "min_count",
+        1,
+        "Suffix learner: times a context must be seen before it is a state of its own (rare "
+        "long contexts then do not split the states).",
+        in_range(1, 10**6),
+        read_only=True,
+    ),
+    ParamSpec(
         "smoothing",
         4.0,
         "Suffix learner: Dirichlet weight of a context's shorter suffix in its predictions "

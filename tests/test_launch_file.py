@@ -17,7 +17,7 @@ from rosutil import ROOT, RosClient, ros_available
 
 INSTALL = ROOT / "install"
 LAUNCH = INSTALL / "gdpsr_agent" / "share" / "gdpsr_agent" / "launch" / "gdpsr.launch.xml"
-ARGS = {"namespace", "params_file", "use_sim_time", "runner", "world"}
+ARGS = {"namespace", "params_file", "use_sim_time", "runner", "world", "autostart"}
 #: The subset of the ROS 2 launch XML schema the file uses, per tag (launch, launch_ros).
 ATTRIBUTES = {
     "arg": {"name", "default", "description"},
@@ -67,11 +67,13 @@ def declared(node_name: str) -> set[str]:
     pytest.importorskip("rclpy")
     from gdpsr_agent.ros.agent_node import PARAMS as AGENT
     from gdpsr_agent.ros.runner_node import PARAMS as RUNNER
+    from gdpsr_env.ros.lifecycle import LIFECYCLE_PARAMS
 
     tables = {"gdpsr_env": ENV, "gdpsr_agent": AGENT, "gdpsr_policy_runner": RUNNER}
     extra = {"gdpsr_agent": {"publish_markers"}}.get(node_name, set())
-    # use_sim_time is declared by rclpy on every node.
-    return {s.name for s in tables[node_name]} | extra | {"use_sim_time"}
+    # use_sim_time is declared by rclpy on every node, autostart by every managed node.
+    lifecycle = {s.name for s in LIFECYCLE_PARAMS}
+    return {s.name for s in tables[node_name]} | extra | lifecycle | {"use_sim_time"}
 
 
 def test_the_launch_file_is_launch_xml_with_the_documented_arguments():
@@ -151,7 +153,12 @@ def planned(*arguments: str) -> list[dict]:
 
 @pytest.mark.parametrize(
     "arguments",
-    [(), ("runner:=true",), ("namespace:=/robot1", "world:=gw47", "use_sim_time:=true")],
+    [
+        (),
+        ("runner:=true",),
+        ("namespace:=/robot1", "world:=gw47", "use_sim_time:=true"),
+        ("autostart:=false", "runner:=true"),
+    ],
 )
 def test_scripts_launch_starts_the_launch_files_nodes(arguments):
     overrides = dict(a.split(":=", 1) for a in arguments)
@@ -168,6 +175,7 @@ def test_scripts_launch_refuses_unknown_arguments():
 
 @pytest.mark.ros
 def test_launched_nodes_run_with_the_launch_arguments(tmp_path, ros_context):
+    from lifecycle_msgs.srv import GetState
     from rcl_interfaces.srv import GetParameters
 
     ok, reason = ros_available()
@@ -189,6 +197,10 @@ def test_launched_nodes_run_with_the_launch_arguments(tmp_path, ros_context):
         for node in ("gdpsr_agent", "gdpsr_policy_runner"):
             request = GetParameters.Request(names=["use_sim_time"])
             client.call(GetParameters, f"{ns}/{node}/get_parameters", request, 90)
+        # autostart (the launch argument's default): every node is active
+        for node in ("gdpsr_env", "gdpsr_agent", "gdpsr_policy_runner"):
+            got = client.call(GetState, f"{ns}/{node}/get_state", GetState.Request(), 90)
+            assert got.current_state.label == "active", node
         assert proc.poll() is None
     finally:
         client.close()

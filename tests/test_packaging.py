@@ -31,6 +31,7 @@ ROSDEP = {
             "geometry_msgs",
             "visualization_msgs",
             "diagnostic_msgs",
+            "lifecycle_msgs",
             "action_msgs",
             "gdpsr_msgs",
             "gdpsr_env",
@@ -138,8 +139,9 @@ def test_license_and_url(package):
 def env_defaults() -> dict:
     pytest.importorskip("rclpy")
     from gdpsr_env.ros.env_node import PARAMS
+    from gdpsr_env.ros.lifecycle import LIFECYCLE_PARAMS
 
-    return {s.name: s.default for s in PARAMS}
+    return {s.name: s.default for s in (*PARAMS, *LIFECYCLE_PARAMS)}
 
 
 def test_the_env_params_file_holds_every_env_parameter_at_its_default():

@@ -9,13 +9,16 @@ from rosutil import ROOT
 
 from gdpsr_agent.learner import GoalDirectedLearner
 from gdpsr_agent.ros.agent_node import PARAMS
+from gdpsr_env.ros.lifecycle import LIFECYCLE_PARAMS
 
 
 def test_defaults_file_lists_every_agent_parameter_with_its_default():
     config = yaml.safe_load((ROOT / "src/gdpsr_agent/config/gdpsr.yaml").read_text())
     defaults = config["/**/gdpsr_agent"]["ros__parameters"]
-    # publish_markers is declared by the markers attachment (gdpsr_agent.ros.markers).
-    assert defaults == {spec.name: spec.default for spec in PARAMS} | {"publish_markers": False}
+    # publish_markers is declared by the markers attachment (gdpsr_agent.ros.markers),
+    # autostart by every managed node (gdpsr_env.ros.lifecycle).
+    specs = (*PARAMS, *LIFECYCLE_PARAMS)
+    assert defaults == {spec.name: spec.default for spec in specs} | {"publish_markers": False}
 
 
 def test_learner_arguments_are_agent_parameters_with_the_learners_defaults():

@@ -2,6 +2,8 @@
 # "/**/" matches the node in any namespace), as read by
 # scripts/launch and `--ros-args --params-file`. Every parameter is declared, described and
 # validated by its node; see `scripts/run <pkg> <node> --ros-args -p name:=value`.
+# autostart (every node): configure and activate at start-up; the launch file sets it after
+# this file (its autostart argument).
 /**/gdpsr_env:
   ros__parameters:
     # world (gw25): builtin (gw25, gw47, tiger) or a .map / .pomdp path; left to the
@@ -13,6 +15,7 @@
     visualize: false     # env/map, env/markers, env/pose for RViz/Foxglove
     clock_step: 0.1      # simulated seconds per step on /clock (publish_clock; the launch
                          # file sets publish_clock with use_sim_time)
+    autostart: true      # lifecycle: configure + activate at start-up (false: unconfigured)
 
 /**/gdpsr_agent:
   ros__parameters:
@@ -45,9 +48,11 @@
     sync_learning: false # true: wait between episodes for each due relearn (simulated worlds)
     publish_markers: false  # agent/markers for RViz/Foxglove (needs the env's visualize)
     seed: 0
+    autostart: true      # lifecycle: configure + activate at start-up (false: unconfigured)
 
 /**/gdpsr_policy_runner:
   ros__parameters:
     episodes: 100
     exit_when_done: false
     step_timeout: 5.0
+    autostart: true      # lifecycle: configure + activate at start-up (false: unconfigured)

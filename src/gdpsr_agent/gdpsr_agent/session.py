@@ -151,6 +151,9 @@ class AgentSession:
         #: True: start no episode (the one in progress completes): a canceled Learn or
         #: Evaluate goal stops acting this way until the next goal or budget change.
         self.hold = False
+        #: True: as ``hold``, but set and cleared by the node's lifecycle only (inactive), so
+        #: a goal does not resume a deactivated node nor an activation a canceled goal.
+        self.paused = False
 
     # ---- learning schedule -------------------------------------------------------------
     @property
@@ -259,7 +262,7 @@ class AgentSession:
         """Start episode ``episode_id`` and return its first action (None: nothing to do now)."""
         if self._pending_policy is not None:
             self.policy, self._pending_policy = self._pending_policy, None
-        if self.hold:
+        if self.hold or self.paused:
             self.episode = None
             return None
         evaluation = bool(self._eval_queue)

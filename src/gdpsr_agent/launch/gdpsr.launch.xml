@@ -7,9 +7,11 @@
 
   Every node reads params_file (one section per node name, "/**/" matching any namespace).
   world is set before the file, so a params file that names a world keeps it (a run's
-  params file fixes its world); the installed default file names none. use_sim_time is set
-  after it, on every node; with use_sim_time:=true the env is the clock source
-  (publish_clock: /clock advances by its clock_step per step).
+  params file fixes its world); the installed default file names none. use_sim_time and
+  autostart are set after it, on every node; with use_sim_time:=true the env is the clock
+  source (publish_clock: /clock advances by its clock_step per step). Every node is a managed
+  (lifecycle) node: autostart:=false starts them unconfigured, for a lifecycle manager or
+  `ros2 lifecycle set /gdpsr_env configure` (<node>/change_state).
 -->
 <launch>
   <arg name="namespace" default="" description="Namespace of every node, e.g. /robot1."/>
@@ -21,6 +23,8 @@
        description="Also start the greedy policy runner (true/false)."/>
   <arg name="world" default="gw25"
        description="The env's world: gw25, gw47, psrtoolbox52, tiger, or a map / .pomdp path."/>
+  <arg name="autostart" default="true"
+       description="Configure and activate every node at start-up (false: unconfigured)."/>
 
   <node pkg="gdpsr_env" exec="env_node" name="gdpsr_env" namespace="$(var namespace)"
         output="screen">
@@ -28,17 +32,20 @@
     <param from="$(var params_file)"/>
     <param name="use_sim_time" value="$(var use_sim_time)"/>
     <param name="publish_clock" value="$(var use_sim_time)"/>
+    <param name="autostart" value="$(var autostart)"/>
   </node>
 
   <node pkg="gdpsr_agent" exec="agent_node" name="gdpsr_agent" namespace="$(var namespace)"
         output="screen">
     <param from="$(var params_file)"/>
     <param name="use_sim_time" value="$(var use_sim_time)"/>
+    <param name="autostart" value="$(var autostart)"/>
   </node>
 
   <node pkg="gdpsr_agent" exec="policy_runner" name="gdpsr_policy_runner"
         namespace="$(var namespace)" output="screen" if="$(var runner)">
     <param from="$(var params_file)"/>
     <param name="use_sim_time" value="$(var use_sim_time)"/>
+    <param name="autostart" value="$(var autostart)"/>
   </node>
 </launch>

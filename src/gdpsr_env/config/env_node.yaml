@@ -14,3 +14,5 @@
     visualize: false     # env/map, env/markers, env/pose for RViz/Foxglove
     publish_clock: false # be the /clock source (nodes on use_sim_time:=true)
     clock_step: 0.1      # simulated seconds per step on /clock (publish_clock)
+    autostart: true      # lifecycle: configure + activate at start-up (false: unconfigured,
+                         # for <node>/change_state)

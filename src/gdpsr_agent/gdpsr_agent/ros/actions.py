@@ -95,6 +95,11 @@ class LearnServer:
         """Destroy the action server."""
         self.server.destroy()
 
+    @property
+    def running(self) -> bool:
+        """Whether a goal is accepted and not finished (a lifecycle cleanup waits for it)."""
+        return self._active
+
     def _on_goal(self, goal: Learn.Goal) -> GoalResponse:
         log = self.node.get_logger()
         mode = self.node.p["mode"]
@@ -252,6 +257,11 @@ class EvaluateServer:
     def destroy(self) -> None:
         """Destroy the action server."""
         self.server.destroy()
+
+    @property
+    def running(self) -> bool:
+        """Whether a goal is accepted and not finished (a lifecycle cleanup waits for it)."""
+        return self._active
 
     def _on_goal(self, goal: Evaluate.Goal) -> GoalResponse:
         reason = None

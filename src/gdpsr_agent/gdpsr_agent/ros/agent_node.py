@@ -13,6 +13,11 @@ policy are swapped in atomically between episodes and published as a latched
 of trajectories as a goal, with feedback, cancel (stop after the episode, save) and a result
 (:mod:`gdpsr_agent.ros.actions`).
 
+A managed (lifecycle) node (:mod:`gdpsr_agent.ros.episode_node`): it connects once configured,
+acts while active, and cleanup closes the recording and drops session and learner (a configure
+after it reads the resume sources again: a new run, or ``resume:=true``). A cleanup is refused
+while a Learn goal runs.
+
 Run: ``scripts/run gdpsr_agent agent_node --ros-args -p mode:=adaptive -p epsilon:=0.2``
 """
 
@@ -42,6 +47,7 @@ from gdpsr_agent.tpsr import SVD_UPDATES
 from gdpsr_env.ros import diagnostics as diag
 from gdpsr_env.ros import interface as itf
 from gdpsr_env.ros.clock import steady_timer
+from gdpsr_env.ros.lifecycle import TransitionRefusedError
 from gdpsr_env.ros.params import ParamSpec, declare_validated, in_range, one_of, run_node
 from gdpsr_msgs.msg import EnvStatus, LearningStatus, PolicySnapshot
 from gdpsr_msgs.srv import DescribeEnv, LoadModel, SaveModel
@@ -350,6 +356,7 @@ class AgentNode(EpisodeNode):
                 callback_group=self._service_group,
                 event_callbacks=itf.SUBSCRIPTION_EVENTS,
             )
+        self.start_lifecycle()
 
     # ---- resume and recording ---------------------------------------------------------------
     def _resume_sources(self) -> None:
@@ -430,17 +437,65 @@ class AgentNode(EpisodeNode):
     def close(self) -> None:
         """Stop acting and learning, and finish the recording (called by run_node at shutdown)."""
         self._observations.close()  # no step is taken after this
+        self._end_learning_thread()
+        with self._lock:
+            self._close_recorder()
+
+    def _end_learning_thread(self) -> None:
         self._stop_learning.set()
         self._learn_wake.set()
         if self._learner_thread.is_alive():  # a cycle in progress ends first (its checkpoint)
             self._learner_thread.join(timeout=60.0)
+
+    def _close_recorder(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+            self.get_logger().info(
+                f"bag {self.bag_path} closed: {self.recorder.n_trajectories} trajectories"
+            )
+            self.recorder = None
+
+    # ---- lifecycle -------------------------------------------------------------------------
+    def configure_node(self) -> None:
+        """After a cleanup: read the resume sources again, restart the learning thread.
+
+        Raises
+        ------
+        ValueError
+            A resume source that cannot be read, or a recording bag not resumed from (the
+            configure fails, the node stays unconfigured).
+
+        """
+        if self._resume is None:
+            self._resume_sources()
+        if not self._learner_thread.is_alive():  # ended by a cleanup (or a learning fault)
+            self._stop_learning.clear()
+            self._learner_thread = threading.Thread(
+                target=self._learn_loop, name="gdpsr-learning", daemon=True
+            )
+            self._learner_thread.start()
+
+    def cleanup_node(self) -> None:
+        """End learning (after a cycle in progress), close the bag, drop session and learner.
+
+        Raises
+        ------
+        TransitionRefusedError
+            While a Learn goal runs (cancel it first).
+
+        """
+        if self._learn_server.running:
+            raise TransitionRefusedError("a Learn goal runs: cancel it first")
+        self._end_learning_thread()
+        super().cleanup_node()
         with self._lock:
-            if self.recorder is not None:
-                self.recorder.close()
-                self.get_logger().info(
-                    f"bag {self.bag_path} closed: {self.recorder.n_trajectories} trajectories"
-                )
-                self.recorder = None
+            self._close_recorder()
+            self.learner = None
+            self._recording = None
+            self._announced_done = False
+            self._faults_total = 0
+            self._resume = None  # read again by the next configure
+        self._publish_status()
 
     # ---- parameters ------------------------------------------------------------------------
     def _on_parameters(self, changes: dict[str, Any]) -> str | None:

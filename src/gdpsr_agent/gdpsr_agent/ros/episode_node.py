@@ -21,6 +21,12 @@ nothing. The node's own id goes in its actions and its describe/reset requests: 
 one agent at a time, and an agent told that its env serves another one waits (logged).
 The observation reader keeps every sample (KEEP_ALL, see ``interface.STEP_READER_QOS``), so a
 flood cannot push the env's observation out of its history before it is taken.
+
+Lifecycle (:mod:`gdpsr_env.ros.lifecycle`). Unconfigured, the node does not ask for the
+environment; configured, it connects and makes its session; only while active does it start
+episodes (:attr:`~gdpsr_agent.session.AgentSession.paused` otherwise: the episode in progress
+completes). Cleanup forgets the session, the connection and a halt. Subclasses call
+:meth:`~gdpsr_env.ros.lifecycle.ManagedNode.start_lifecycle` at the end of their ``__init__``.
 """
 
 from __future__ import annotations
@@ -31,13 +37,13 @@ import time
 from typing import Any
 
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.node import Node
 
 from gdpsr_agent.session import AgentSession, Decision, Observed
 from gdpsr_env.ros import interface as itf
 from gdpsr_env.ros import wire
 from gdpsr_env.ros.clock import CLOCK_TOPIC, STALL_AFTER, Waits, steady_timer
 from gdpsr_env.ros.dedicated import DedicatedSubscription
+from gdpsr_env.ros.lifecycle import ManagedNode
 from gdpsr_env.ros.throttle import Throttle
 from gdpsr_msgs.msg import Action, FilterState, Observation
 from gdpsr_msgs.srv import DescribeEnv, Reset
@@ -51,7 +57,7 @@ CALL_TIMEOUT = 2.0
 BUSY_RETRY = 1.0
 
 
-class EpisodeNode(Node):
+class EpisodeNode(ManagedNode):
     """Base node: drives episodes in an env node through an :class:`AgentSession`.
 
     The ``control`` callback group (the watchdog timer, service responses) is mutually
@@ -110,10 +116,51 @@ class EpisodeNode(Node):
         # executor), so observations may be taken from now on.
         self._observations.start()
 
+    def close(self) -> None:
+        """Stop the observation thread (shutdown transition, exit)."""
+        self._observations.close()
+
     def destroy_node(self) -> None:
         """Stop the observation thread, then destroy the node."""
         self._observations.close()
         super().destroy_node()
+
+    # ---- lifecycle -----------------------------------------------------------------------------
+    def activate_node(self) -> None:
+        """Act: start an episode now if connected (the state is already active)."""
+        with self._lock:
+            if self.session is not None:
+                self.session.paused = False
+            self.kick()
+
+    def deactivate_node(self) -> None:
+        """Start no episode; the one in progress completes."""
+        with self._lock:
+            s = self.session
+            if s is None:
+                return
+            s.paused = True
+            if s.episode is not None:
+                self.get_logger().info(
+                    f"deactivated: episode {s.episode.episode_id} completes, no new one starts"
+                )
+
+    def cleanup_node(self) -> None:
+        """Forget the session, the connection and a halt; the next configure connects anew."""
+        for client, future in (
+            (self._describe, self._describe_future),
+            (self._reset, self._reset_future),
+        ):
+            if future is not None:
+                client.remove_pending_request(future)
+        with self._lock:
+            self._describe_future = self._reset_future = None
+            self.session = None
+            self._connected = False
+            self.env_id = None
+            self.env_world = ""
+            self.halted = ""
+            self._retry_at = 0.0
 
     # ---- hooks for subclasses ----------------------------------------------------------------
     def step_timeout(self) -> float:
@@ -170,8 +217,11 @@ class EpisodeNode(Node):
         with self._lock:
             s = self.session
             level = "info"
-            if self.halted:
+            state = self.lifecycle_state
+            if self.halted or state == "finalized":
                 reason = None
+            elif state == "unconfigured":
+                reason = f"to be configured (lifecycle: {self._change_state_name()})"
             elif s is None or not self._connected:
                 describe = self.resolve_service_name(itf.DESCRIBE_SERVICE)
                 if self._describe_future is not None or self._reset_future is not None:
@@ -190,6 +240,8 @@ class EpisodeNode(Node):
                     else None
                 )
                 level = "warning"
+            elif s.episode is None and state != "active":
+                reason = f"to be activated (lifecycle {state}: {self._change_state_name()})"
             elif s.episode is None:
                 reason = self._match_reason() or self.idle_reason()
             else:
@@ -198,6 +250,9 @@ class EpisodeNode(Node):
             w.done("acting")
         else:
             w.waiting("acting", reason, level)
+
+    def _change_state_name(self) -> str:
+        return f"{self.get_fully_qualified_name()}/change_state"
 
     def _match_reason(self) -> str | None:
         """Why the step topics cannot carry an episode yet (DDS matching), or None."""
@@ -212,6 +267,8 @@ class EpisodeNode(Node):
     def _watchdog(self) -> None:
         now = time.monotonic()
         self._note_waits(now)
+        if self.lifecycle_state not in ("inactive", "active"):
+            return  # unconfigured: the environment is not asked for
         with self._lock:
             if self.halted:
                 return
@@ -284,6 +341,7 @@ class EpisodeNode(Node):
                     f"observations, max_steps {d.max_steps}"
                 )
                 self.session = self.make_session(d)
+                self.session.paused = self.lifecycle_state != "active"
                 self.on_session()
                 if self.halted:
                     return
@@ -328,7 +386,12 @@ class EpisodeNode(Node):
     def _connect(self, episode_id: int) -> None:
         self._connected = True
         self._next_episode = episode_id
-        self.get_logger().info(f"acting in {self.env_world!r} from episode {episode_id}")
+        if self.lifecycle_state == "active":
+            self.get_logger().info(f"acting in {self.env_world!r} from episode {episode_id}")
+        else:
+            self.get_logger().info(
+                f"connected to {self.env_world!r} at episode {episode_id}; acting once active"
+            )
         self.kick()
 
     # ---- acting ------------------------------------------------------------------------------
@@ -337,6 +400,8 @@ class EpisodeNode(Node):
         s = self.session
         if s is None or not self._connected or s.episode is not None or self.halted:
             return
+        if self.lifecycle_state != "active":
+            return  # inactive: activate_node kicks
         # Both directions must be matched, or the first action or its answer could be lost
         # (reliable but volatile); the watchdog retries every 0.2 s.
         if self._match_reason() is not None:

@@ -9,6 +9,9 @@ stops acting after that many episodes (and exits if ``exit_when_done``). The ``r
 action (``gdpsr_msgs/action/Evaluate``) runs a number of episodes as a goal and returns their
 own success rate.
 
+A managed (lifecycle) node (:mod:`gdpsr_agent.ros.episode_node`): cleanup drops the session
+and the results (the received policy stays); it is refused while an Evaluate goal runs.
+
 Run: ``scripts/run gdpsr_agent policy_runner --ros-args -p episodes:=100``
 """
 
@@ -25,6 +28,7 @@ from gdpsr_agent.session import AgentSession, InstalledPolicy, Observed
 from gdpsr_env.oracle import wilson_interval
 from gdpsr_env.ros import diagnostics as diag
 from gdpsr_env.ros import interface as itf
+from gdpsr_env.ros.lifecycle import TransitionRefusedError
 from gdpsr_env.ros.params import ParamSpec, declare_validated, in_range, run_node
 from gdpsr_msgs.msg import EvaluationResult, PolicySnapshot
 from gdpsr_msgs.srv import DescribeEnv
@@ -82,6 +86,23 @@ class PolicyRunnerNode(EpisodeNode):
         self._diagnostics = diag.Diagnostics(self, "policy runner", self.diagnose)
         self._evaluate_server = EvaluateServer(self)  # runner/evaluate: N episodes as a goal
         self.get_logger().info(f"runner ready: waiting for a policy on {itf.POLICY_TOPIC}")
+        self.start_lifecycle()
+
+    def cleanup_node(self) -> None:
+        """Drop the session and the results; the received policy stays (latched, not resent).
+
+        Raises
+        ------
+        TransitionRefusedError
+            While an Evaluate goal runs (cancel it first).
+
+        """
+        if self._evaluate_server.running:
+            raise TransitionRefusedError("an Evaluate goal runs: cancel it first")
+        super().cleanup_node()
+        with self._lock:
+            self.returns, self.succeeded = [], []
+            self._done_logged = False
 
     def on_sent(self, decision: Any, data: bytes, stamp_ns: int) -> None:
         """Count the actions sent (the step rate of ``/diagnostics``)."""

@@ -343,7 +343,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         description="Start the nodes of share/gdpsr_agent/launch/gdpsr.launch.xml (env and "
         "agent; the policy runner with runner:=true), each with one log file; Ctrl-C or "
         "SIGTERM stops them all. Launch arguments as with ros2 launch: namespace, "
-        "params_file, use_sim_time, runner, world.",
+        "params_file, use_sim_time, runner, world, autostart.",
     )
     parser.add_argument(
         "arguments",

@@ -6,7 +6,8 @@ What ``diagnostic_updater`` would publish, without it (it is not on PyPI): every
 ``<node's full name>: <task>``, level OK / WARN / ERROR, a one-line message and its figures as
 key/value pairs. The node gives a function returning a :class:`Report`; this module adds the
 timer, the message and the helpers the nodes share: rates of counters and a "recent bad inputs"
-window.
+window. A managed node's lifecycle state is one of the values (``lifecycle_state``), and a node
+that is not active says so in the message (level unchanged).
 """
 
 from __future__ import annotations
@@ -143,6 +144,11 @@ class Diagnostics:
     def message(self) -> DiagnosticArray:
         """The ``DiagnosticArray`` of the node's current report."""
         report = self._report()
+        state = getattr(self.node, "lifecycle_state", None)  # managed nodes (lifecycle.py)
+        if state is not None:
+            report.values["lifecycle_state"] = state
+            if state != "active":  # not a fault (OK), but why the figures stand still
+                report.messages.append(f"lifecycle {state}: not acting")
         status = DiagnosticStatus(
             level=report.level,
             name=self.name,

@@ -26,6 +26,11 @@ by ``clock_step`` seconds per executed action and is published on ``/clock``
 late); the env's own messages are stamped with it. Nodes started with ``use_sim_time:=true``
 then follow the simulated world. Timers run on the steady clock (:mod:`gdpsr_env.ros.clock`).
 
+A managed (lifecycle) node (:mod:`gdpsr_env.ros.lifecycle`): configure builds the world of the
+parameters and serves ``env/describe`` and ``env/reset``; while inactive every action is
+refused as ``inactive`` (counted) and ``env/reset`` is refused; cleanup drops the world.
+``autostart`` (default true) configures and activates it at start-up.
+
 Run: ``scripts/run gdpsr_env env_node --ros-args -p world:=gw25 -p seed:=1``
 """
 
@@ -39,7 +44,6 @@ from typing import Any
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
-from rclpy.node import Node
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
@@ -51,6 +55,7 @@ from gdpsr_env.ros import diagnostics as diag
 from gdpsr_env.ros import interface as itf
 from gdpsr_env.ros import visuals, wire
 from gdpsr_env.ros.dedicated import DedicatedSubscription
+from gdpsr_env.ros.lifecycle import ManagedNode
 from gdpsr_env.ros.params import ParamSpec, declare_validated, in_range, run_node
 from gdpsr_env.ros.throttle import Throttle
 from gdpsr_env.worlds import load_world, world_map
@@ -174,7 +179,7 @@ def build_world(settings: dict[str, Any]) -> tuple[POMDP, GridMap | None]:
     return pomdp, grid
 
 
-class EnvNode(Node):
+class EnvNode(ManagedNode):
     """ROS 2 adapter around :class:`gdpsr_env.pomdp.Simulator`."""
 
     def __init__(self) -> None:
@@ -182,12 +187,13 @@ class EnvNode(Node):
         self._lock = threading.Lock()
         values = declare_validated(self, PARAMS, self._on_parameters)
         self._settings: dict[str, Any] = dict(values)
-        self._pomdp, self._grid = build_world(self._settings)
-        self._sim = Simulator(self._pomdp, seed=values["seed"])
-        self._sim.reset()
-        self._episode_goal = self._goal_cell()
-        self._episode_grid = self._grid  # the map of the current episode (visuals)
-        self._episode_id = 1
+        # The world exists from configure to cleanup (configure_node): None while unconfigured.
+        self._pomdp: POMDP | None = None
+        self._grid: GridMap | None = None
+        self._sim: Simulator | None = None
+        self._episode_goal = (-1, -1)
+        self._episode_grid: GridMap | None = None  # the map of the current episode (visuals)
+        self._episode_id = 0  # configure starts the next one: episode ids go on across configures
         self._step = 0
         self._completed = 0
         self._succeeded = 0
@@ -232,25 +238,66 @@ class EnvNode(Node):
         self._step_rate = diag.Rate()
         self._recent_rejections = diag.RecentCount()
         self._diagnostics = diag.Diagnostics(self, "simulator", self.diagnose)
-        self.create_service(DescribeEnv, itf.DESCRIBE_SERVICE, self._on_describe)
-        self.create_service(Reset, itf.RESET_SERVICE, self._on_reset)
+        self._env_services: list[Any] = []  # env/describe and env/reset, while configured
         simclock.steady_timer(self, STATUS_MIN_INTERVAL, self._on_status_timer)
         self._visual_pubs: tuple[Any, Any, Any] | None = None
         self._visual_key: tuple[Any, ...] | None = None
-        if values["visualize"]:
-            self._start_visuals()
-        self.get_logger().info(
-            f"serving world {self._settings['world']!r}: {self._pomdp.n_states} states, "
-            f"{self._pomdp.n_actions} actions, {self._pomdp.n_observations} observations, "
-            f"max_steps {self._pomdp.max_steps}; env id {self.env_id}; episode 1 waiting for "
-            "its first action"
-        )
+        self.start_lifecycle()  # autostart: world loaded and acting before actions are taken
         self._actions.start()
+
+    def close(self) -> None:
+        """Stop the action thread (shutdown transition, exit)."""
+        self._actions.close()
 
     def destroy_node(self) -> None:
         """Stop the action thread, then destroy the node."""
         self._actions.close()
         super().destroy_node()
+
+    # ---- lifecycle -------------------------------------------------------------------------
+    def configure_node(self) -> None:
+        """Build the world of the parameters; serve ``env/describe`` and ``env/reset``.
+
+        Raises
+        ------
+        ValueError, OSError
+            The world cannot be loaded (the configure fails; nothing changes).
+
+        """
+        pomdp, grid = build_world(self._settings)
+        with self._lock:
+            self._pomdp, self._grid = pomdp, grid
+            self._sim = Simulator(pomdp, seed=self.get_parameter("seed").value)
+            self._start_episode()
+            self._status_dirty = True
+            episode = self._episode_id
+        self._env_services = [
+            self.create_service(DescribeEnv, itf.DESCRIBE_SERVICE, self._on_describe),
+            self.create_service(Reset, itf.RESET_SERVICE, self._on_reset),
+        ]
+        if self.get_parameter("visualize").value:
+            if self._visual_pubs is None:
+                self._start_visuals()
+            elif self._grid is not None:
+                self._publish_visuals(None, None, None, True)
+        self.get_logger().info(
+            f"serving world {self._settings['world']!r}: {pomdp.n_states} states, "
+            f"{pomdp.n_actions} actions, {pomdp.n_observations} observations, "
+            f"max_steps {pomdp.max_steps}; env id {self.env_id}; episode {episode} waiting "
+            "for its first action"
+        )
+
+    def cleanup_node(self) -> None:
+        """Drop the world and its services (the agent served too: nothing is served)."""
+        for service in self._env_services:
+            self.destroy_service(service)
+        self._env_services = []
+        with self._lock:
+            self._sim = self._pomdp = self._grid = self._episode_grid = None
+            self._episode_goal = (-1, -1)
+            self._step = 0
+            self._agent = None
+            self._status_dirty = True
 
     # ---- world ---------------------------------------------------------------------------
     def _goal_cell(self) -> tuple[int, int]:
@@ -267,6 +314,10 @@ class EnvNode(Node):
         except (ValueError, OSError) as exc:
             return f"refused: {exc}"
         with self._lock:
+            if self._sim is None:  # unconfigured: the next configure builds it
+                self._settings = settings
+                self._status_dirty = True
+                return None
             cur = self._sim.pomdp
             if (pomdp.n_actions, pomdp.n_observations) != (cur.n_actions, cur.n_observations):
                 # An agent learns a model of one size (and halts when the env changes size):
@@ -343,6 +394,13 @@ class EnvNode(Node):
             return
         now = time.monotonic()
         with self._lock:
+            if self.lifecycle_state != "active":
+                self._reject(
+                    "inactive",
+                    f"episode {msg.episode_id} step {msg.step}: the env is "
+                    f"{self.lifecycle_state} (activate it through {self._change_state_name()})",
+                )
+                return
             serving = self._other_agent(msg.frame_id, now)
             if serving is not None:
                 self._refuse_agent(msg.frame_id, serving, f"an action (episode {msg.episode_id})")
@@ -432,6 +490,8 @@ class EnvNode(Node):
         if not restarted:
             return
         with self._lock:  # the action thread and the reset service both come here
+            if self._sim is None:
+                return  # unconfigured meanwhile: no world to show
             grid, goal, start_state = self._episode_grid, self._episode_goal, self._sim.state
             key = (id(grid), goal)
             changed, self._visual_key = key != self._visual_key, key
@@ -467,6 +527,14 @@ class EnvNode(Node):
     def _on_reset(self, request: Reset.Request, response: Reset.Response):
         now = time.monotonic()
         with self._lock:
+            if self.lifecycle_state != "active":
+                response.success = False
+                response.episode_id = self._episode_id
+                response.message = (
+                    f"refused: the env is {self.lifecycle_state} (activate it through "
+                    f"{self._change_state_name()}); episode {self._episode_id} stays"
+                )
+                return response
             serving = self._other_agent(request.agent_id, now)
             if serving is not None:
                 self._refuse_agent(request.agent_id or "(anonymous)", serving, "env/reset")
@@ -496,7 +564,8 @@ class EnvNode(Node):
         with self._lock:
             msg = EnvStatus()
             msg.header.stamp = self._now().to_msg()
-            msg.world = str(self._settings["world"])
+            # the world served: none while unconfigured
+            msg.world = str(self._settings["world"]) if self._sim is not None else ""
             msg.episode_id = self._episode_id
             msg.step = self._step
             msg.episodes_completed = self._completed
@@ -542,6 +611,9 @@ class EnvNode(Node):
         if self._clock_pub is not None and now - self._last_clock >= CLOCK_IDLE_PERIOD:
             with self._lock:
                 self._publish_clock()
+
+    def _change_state_name(self) -> str:
+        return f"{self.get_fully_qualified_name()}/change_state"
 
     # ---- time --------------------------------------------------------------------------------
     def _now(self) -> Time:

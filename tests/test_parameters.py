@@ -11,6 +11,7 @@ from rosutil import ROOT
 from gdpsr_agent.learner import GoalDirectedLearner
 from gdpsr_agent.ros.agent_node import PARAMS, preset_params
 from gdpsr_agent.suffix_learner import SuffixLearner
+from gdpsr_env.ros.lifecycle import LIFECYCLE_PARAMS
 
 
 def test_defaults_file_lists_every_agent_parameter_with_its_default():
@@ -18,13 +19,15 @@ def test_defaults_file_lists_every_agent_parameter_with_its_default():
 
     config = yaml.safe_load((ROOT / "src/gdpsr_agent/config/gdpsr.yaml").read_text())
     defaults = config["/**/gdpsr_agent"]["ros__parameters"]
-    # publish_markers is declared by the markers attachment (gdpsr_agent.ros.markers); the
-    # preset (the launch file's argument) and its defaults are left out, else the file would
-    # fix them for every preset.
+    # publish_markers is declared by the markers attachment (gdpsr_agent.ros.markers),
+    # autostart by every managed node (gdpsr_env.ros.lifecycle); the preset (the launch
+    # file's argument) and its defaults are left out, else the file would fix them for every
+    # preset.
     by_preset = {"preset", *PRESET_DEFAULTS["default"]}
     assert set(PRESET_DEFAULTS["default"]) == set(PRESET_DEFAULTS["paper"])
     assert not by_preset & set(defaults)
-    expected = {spec.name: spec.default for spec in PARAMS if spec.name not in by_preset}
+    specs = (*PARAMS, *LIFECYCLE_PARAMS)
+    expected = {spec.name: spec.default for spec in specs if spec.name not in by_preset}
     assert defaults == expected | {"publish_markers": False}
 
 

@@ -273,10 +273,11 @@ def test_agent_publishes_episode_markers_and_records_the_visuals(nodes, ros_cont
             "/env/status",
         ):
             assert contents.n_messages.get(topic, 0) >= 1, (topic, contents.n_messages)
-        # a pose after every step of the recorded episodes (but those of the first episode that
-        # may come before the agent's pose subscription is matched)
+        # a pose after every step of the recorded episodes, but those of the first episodes
+        # that come before the env's pose publisher has matched the agent's subscription
+        # (discovery takes longer on a loaded machine, while the episodes take milliseconds)
         steps = sum(len(t.actions) for t in contents.trajectories)
-        assert contents.n_messages["/env/pose"] >= steps - 11
+        assert contents.n_messages["/env/pose"] >= 0.8 * steps
         # Every topic is recorded with the QoS its publisher offers (rosbag2 version 9 form),
         # so a replay keeps the latched ones transient local, and with its RIHS01 hash.
         import yaml

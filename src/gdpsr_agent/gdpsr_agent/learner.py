@@ -23,6 +23,7 @@ from gdpsr_agent.acting import TPSRPolicy
 from gdpsr_agent.forest import FlatForest
 from gdpsr_agent.fqi import FittedQIteration, q_values_flat
 from gdpsr_agent.loop import evaluate, sample_trajectories
+from gdpsr_agent.params import seed_to_json
 from gdpsr_agent.policies import EpsilonGreedyPolicy, GreedyPolicy, QPolicy, UniformRandomPolicy
 from gdpsr_agent.tpsr import OnlineTPSR, TPSRModel
 from gdpsr_agent.trajectory import Trajectory, pack
@@ -497,12 +498,7 @@ class GoalDirectedLearner(QActingMixin):
         if not hasattr(self, "tpsr_"):
             raise ValueError("nothing to save: call partial_fit first")
         params = self.get_params()
-        seed = params["random_state"]
-        params["random_state"] = (
-            int(seed)
-            if isinstance(seed, int | np.integer) and not isinstance(seed, bool)
-            else None
-        )
+        params["random_state"] = seed_to_json(params["random_state"])
         for key in ("epsilon", "forgetting", "gamma", "tol"):
             params[key] = float(params[key])
         for key in _PARAM_NAMES:

@@ -19,6 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from gdpsr_agent.loop import run_episodes
+from gdpsr_agent.params import seed_to_json
 from gdpsr_agent.policies import EpsilonGreedyPolicy, GreedyPolicy, QPolicy, UniformRandomPolicy
 from gdpsr_agent.suffix import SuffixModel, SuffixPlan, SuffixPolicy, SuffixStates, plan_values
 from gdpsr_agent.trajectory import Trajectory
@@ -239,12 +240,7 @@ class SuffixLearner:
         if not hasattr(self, "model_"):
             raise ValueError("nothing to save: call partial_fit first")
         params = self.get_params()
-        seed = params["random_state"]
-        params["random_state"] = (
-            int(seed)
-            if isinstance(seed, int | np.integer) and not isinstance(seed, bool)
-            else None
-        )
+        params["random_state"] = seed_to_json(params["random_state"])
         for key in ("n_actions", "n_observations", "max_depth", "min_count"):
             params[key] = int(params[key])
         for key in ("epsilon", "smoothing", "bonus", "gamma"):

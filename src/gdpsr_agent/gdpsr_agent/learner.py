@@ -23,8 +23,8 @@ from gdpsr_agent.acting import TPSRPolicy
 from gdpsr_agent.forest import FlatForest
 from gdpsr_agent.fqi import FittedQIteration, q_values_flat
 from gdpsr_agent.loop import evaluate, sample_trajectories
-from gdpsr_agent.params import seed_to_json
 from gdpsr_agent.policies import EpsilonGreedyPolicy, GreedyPolicy, QPolicy, UniformRandomPolicy
+from gdpsr_agent.seeding import seed_to_json
 from gdpsr_agent.tpsr import OnlineTPSR, TPSRModel
 from gdpsr_agent.trajectory import Trajectory, pack
 

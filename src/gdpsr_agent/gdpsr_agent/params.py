@@ -21,8 +21,6 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-import numpy as np
-
 __all__ = [
     "LEARNER_PARAMS",
     "PRESETS",
@@ -30,7 +28,6 @@ __all__ = [
     "SUFFIX_PARAMS",
     "learner_kwargs",
     "make_learner",
-    "seed_to_json",
     "suffix_kwargs",
 ]
 
@@ -102,14 +99,3 @@ def make_learner(
     if preset_of(params, missing) == "paper":
         return GoalDirectedLearner(int(n_actions), int(n_observations), **learner_kwargs(params))
     return SuffixLearner(int(n_actions), int(n_observations), **suffix_kwargs(params))
-
-
-def seed_to_json(seed: Any) -> int | None:
-    """A learner's ``random_state`` as a checkpoint stores it: an int, or None for anything else.
-
-    A Generator or None cannot be stored as such; a learner rebuilt from None draws fresh
-    entropy, so only integer seeds make a checkpoint reproducible.
-    """
-    if isinstance(seed, int | np.integer) and not isinstance(seed, bool):
-        return int(seed)
-    return None

@@ -19,8 +19,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from gdpsr_agent.loop import run_episodes
-from gdpsr_agent.params import seed_to_json
 from gdpsr_agent.policies import EpsilonGreedyPolicy, GreedyPolicy, QPolicy, UniformRandomPolicy
+from gdpsr_agent.seeding import seed_to_json
 from gdpsr_agent.suffix import SuffixModel, SuffixPlan, SuffixPolicy, SuffixStates, plan_values
 from gdpsr_agent.trajectory import Trajectory
 

@@ -145,3 +145,117 @@ def test_bench_times_the_ros_run_and_its_replay_on_the_same_trajectories(tmp_pat
     assert "the learner's own relearn and replan took" in text
     assert "Each side is the fastest of 2 runs" in text
     assert "all of them learned the same trajectories" in text
+
+
+def test_scale_sections_time_every_iteration_and_pair_runs_by_seed(tmp_path):
+    out, plot, results = tmp_path / "BENCH.md", tmp_path / "scale.png", tmp_path / "results"
+    r = subprocess.run(
+        [
+            sys.executable, "-m", "gdpsr_agent.lab.bench", "--only", "scale", "scale_runs",
+            "--scale-budget", "210", "--scale-paper-budget", "200",
+            "--scale-paper-limit", "1e9", "--scale-plot", str(plot),
+            "--scale-runs", "2", "--scale-runs-budget", "650", "--scale-runs-every", "600",
+            "--scale-runs-episodes", "20", "--scale-runs-worlds", "gw25",
+            "--scale-runs-dir", str(results),
+            "--out", str(out), "--out-dir", str(tmp_path / "runs"),
+        ],
+        capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
+    res = json.loads((tmp_path / "runs" / "bench.json").read_text())
+    suffix, paper = res["scale"]["runs"]["suffix"], res["scale"]["runs"]["tpsr"]
+    # One row per iteration: the suffix learner's first batch is 10, the paper's 100.
+    assert [row[0] for row in suffix["rows"]] == list(range(10, 211, 10))
+    assert [row[0] for row in paper["rows"]] == [100, *range(110, 201, 10)]
+    assert not suffix["stopped"] and not paper["stopped"]
+    assert [g["trajectories"] for g in suffix["grid"]] == [100, 200]
+    rows = np.array(suffix["rows"])
+    last = rows[(rows[:, 0] > 100) & (rows[:, 0] <= 200)]
+    assert suffix["grid"][1]["total"] == pytest.approx(np.median(last[:, 1] + last[:, 2]))
+    assert all(row[3] <= row[4] for row in suffix["rows"])  # current RSS within the peak
+    assert "ratio" not in res["scale"] and plot.stat().st_size > 0  # 1,000 never reached
+    runs = res["scale_runs"]["gw25"]
+    assert runs["runs"] == 2 and len(runs["seconds"]) == len(runs["peak_mib"]) == 2
+    # The paired difference is the end's success minus 600's, run by run, from results.csv.
+    lines = (results / "suffix-10k-gw25" / "results.csv").read_text().splitlines()[1:]
+    success = {(int(x[3]), int(x[5])): float(x[6]) for x in (s.split(",") for s in lines)}
+    d = np.array([success[(i, 650)] - success[(i, 600)] for i in range(2)])
+    assert runs["diff_mean"] == pytest.approx(d.mean())
+    assert runs["diff_se"] == pytest.approx(d.std(ddof=1) / np.sqrt(2))
+    assert len((results / "suffix-10k-gw25" / "runs.csv").read_text().splitlines()) == 3
+    text = out.read_text()
+    assert "## Per-iteration cost against trajectories" in text
+    assert "## 10,000-trajectory runs" in text and "| gw25 | 1 |" in text
+
+
+def test_scale_stops_the_paper_learner_at_its_time_limit(tmp_path):
+    r = subprocess.run(
+        [
+            sys.executable, "-m", "gdpsr_agent.lab.bench", "--only", "scale",
+            "--scale-budget", "20", "--scale-paper-budget", "300",
+            "--scale-paper-limit", "0", "--scale-plot", str(tmp_path / "p.png"),
+            "--out", str(tmp_path / "B.md"), "--out-dir", str(tmp_path / "runs"),
+        ],
+        capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
+    paper = json.loads((tmp_path / "runs" / "bench.json").read_text())["scale"]["runs"]["tpsr"]
+    assert paper["stopped"] and [row[0] for row in paper["rows"]] == [100]
+    assert "stopped at 100 trajectories by the 0 s limit" in (tmp_path / "B.md").read_text()
+
+
+def test_scale_cost_helpers():
+    from gdpsr_agent.lab.bench.scale import grid_costs
+    from gdpsr_agent.lab.bench.scale_ros import rate_inside, window_detail, window_rates
+
+    rows = [(n, 0.001 * n, 0.002, 100.0, 100.0 + n) for n in range(10, 1001, 10)]
+    (a, b) = grid_costs(rows, grid=(100, 1000, 2000), window=3)
+    assert (a["trajectories"], b["trajectories"]) == (100, 1000)
+    assert a["relearn"] == pytest.approx(0.09) and a["total"] == pytest.approx(0.092)
+    assert b["peak_mib"] == 1100.0
+    # Two trajectories of 11 steps at 10 steps/s, then two at 5 steps/s.
+    fast, slow = np.arange(11) / 10, np.arange(11) / 5
+    steps = [fast, 2 + fast, 4 + slow, 7 + slow]
+    w = window_rates(steps, 2)
+    assert w["first_rate"] == pytest.approx(21 / 3.0) and w["last_rate"] == pytest.approx(21 / 5)
+    # A cycle over the idle gap between two trajectories saw no step; one inside saw five.
+    cycles = np.array([[1.05, 1.95], [2.05, 2.55]])
+    inside = rate_inside(steps, cycles)
+    assert inside["cycles"] == 2 and inside["cycles_without_step"] == 1
+    assert inside["rate_inside"] == pytest.approx(5 / 1.4)
+    # A cycle after the last step (the budget reached) is not counted.
+    late = rate_inside(steps, np.vstack([cycles, [[9.5, 10.0]]]))
+    assert late["cycles"] == 2 and late["cycles_without_step"] == 1
+    d = window_detail(steps[:2], cycles)
+    assert d["steps_per_trajectory"] == 11 and d["median_ms"] == pytest.approx(100)
+    assert d["cycle_share"] == pytest.approx((0.9 + 0.5) / 3.0)
+
+
+@pytest.mark.ros
+def test_scale_ros_measures_rates_sizes_and_the_resume(tmp_path):
+    out = tmp_path / "BENCH.md"
+    r = subprocess.run(
+        [
+            sys.executable, "-m", "gdpsr_agent.lab.bench", "--only", "scale_ros",
+            "--scale-ros-budget", "120", "--scale-ros-block", "40", "--scale-ros-diagnose",
+            "--out", str(out), "--out-dir", str(tmp_path / "runs"),
+        ],
+        capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
+    ros = json.loads((tmp_path / "runs" / "bench.json").read_text())["scale_ros"]
+    assert [s["trajectories"] >= 40 * (i + 1) for i, s in enumerate(ros["sizes"])] == [True] * 3
+    bags = [s["bag_bytes"] for s in ros["sizes"]]
+    assert 0 < bags[0] < bags[1] < bags[2] and all(s["checkpoint_bytes"] for s in ros["sizes"])
+    assert ros["first_rate"] > 0 and ros["last_rate"] > 0 and ros["cycles"] >= 10
+    assert 0 < ros["resume_seconds"] < 60 and ros["resumed_to"] > 120
+    for key in ("first", "last"):
+        w = ros["windows"][key]
+        assert w["steps_per_trajectory"] >= 1 and 0 < w["median_ms"] and 0 <= w["cycle_share"] < 1
+    # The diagnostic run records its bag and saves no checkpoint.
+    plain = tmp_path / "runs" / "scale-ros-plain"
+    assert ros["no_checkpoint"]["last_rate"] > 0 and not ros["no_checkpoint"]["checkpoints"]
+    assert (plain / "bag").is_dir() and not list(plain.glob("checkpoint*"))
+    text = out.read_text()
+    assert "## A long run through the nodes: 120 trajectories" in text
+    assert "`resume:=true`" in text

@@ -19,6 +19,13 @@ Prints every number and writes ``BENCHMARKS.md``. Sections (``--only`` picks som
 - ``peer``: our learner on PSRToolbox's gridworld next to PSRToolbox's own numbers;
 - ``junk``: env <-> agent steps per second with and without a foreign node flooding the
   lockstep topics with junk, the episodes dropped and the junk both nodes counted;
+- ``scale``: per-iteration relearn and replan seconds and resident memory against trajectories
+  (100 -> 10,000) of one goal-directed run of each learner, and their plot;
+- ``scale_runs``: 10,000-trajectory goal-directed runs of the suffix learner, one fresh process
+  each: wall seconds, peak memory, success at 600 vs at the end paired by run;
+- ``scale_ros``: the env and agent nodes to 10,000 trajectories, recording: step rates over
+  the first and the last 1,000, inside and outside learning cycles, bag and checkpoint sizes,
+  then the time of ``resume:=true`` to the first action;
 - ``profile`` (only with ``--profile``): pyinstrument of one adaptive run.
 """
 
@@ -41,6 +48,8 @@ from gdpsr_agent.lab.bench.peer import bench_peer
 from gdpsr_agent.lab.bench.profile import bench_profile, split_run
 from gdpsr_agent.lab.bench.report import write_markdown
 from gdpsr_agent.lab.bench.ros import bench_ros
+from gdpsr_agent.lab.bench.scale import bench_scale, bench_scale_runs
+from gdpsr_agent.lab.bench.scale_ros import bench_scale_ros
 from gdpsr_agent.tools.launch import ROOT, interrupt_on_sigterm
 
 #: Every section of the script, in the order a full run measures them.
@@ -54,6 +63,9 @@ SECTIONS = {
     "memory_oneshot": bench_memory_oneshot,
     "peer": bench_peer,
     "junk": bench_junk,
+    "scale": bench_scale,
+    "scale_runs": bench_scale_runs,
+    "scale_ros": bench_scale_ros,
 }
 
 
@@ -175,6 +187,48 @@ def parse_args(argv):
         type=int,
         default=20_000,
         help="junk observations (and as many junk actions) of the junk section",
+    )
+    p.add_argument("--scale-budget", type=int, default=10_000, help="suffix learner's run")
+    p.add_argument(
+        "--scale-paper-budget", type=int, default=2000, help="the paper's learner's run"
+    )
+    p.add_argument(
+        "--scale-paper-limit",
+        type=float,
+        default=900.0,
+        help="stop the paper's learner's run after this many seconds",
+    )
+    p.add_argument(
+        "--scale-plot",
+        type=Path,
+        default=ROOT / "docs" / "figures" / "bench-scale.png",
+        help="the scale section's plot",
+    )
+    p.add_argument("--scale-runs", type=int, default=10, help="runs per world of scale_runs")
+    p.add_argument("--scale-runs-worlds", nargs="+", default=["gw25", "gw47"])
+    p.add_argument("--scale-runs-budget", type=int, default=10_000)
+    p.add_argument("--scale-runs-every", type=int, default=600)
+    p.add_argument("--scale-runs-episodes", type=int, default=200)
+    p.add_argument(
+        "--scale-runs-dir",
+        type=Path,
+        default=ROOT / "docs" / "results",
+        help="scale_runs writes its results folders suffix-10k-WORLD here",
+    )
+    p.add_argument("--scale-ros-budget", type=int, default=10_000)
+    p.add_argument(
+        "--scale-ros-block",
+        type=int,
+        default=1000,
+        help="trajectories per size row and per step-rate window of scale_ros",
+    )
+    p.add_argument(
+        "--scale-ros-diagnose",
+        action="store_true",
+        help="also run scale_ros's long run without the agent's checkpoints",
+    )
+    p.add_argument(
+        "--scale-ros-timeout", type=float, default=3600.0, help="seconds the long run may take"
     )
     p.add_argument("--split-budget", type=int, default=300)
     p.add_argument("--profile", action="store_true", help="also run pyinstrument")

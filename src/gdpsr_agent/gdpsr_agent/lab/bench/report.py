@@ -6,7 +6,18 @@ import os
 import platform
 from pathlib import Path
 
-from gdpsr_agent.lab.bench import brand, fig2, fqi, junk, memory, peer, profile, ros
+from gdpsr_agent.lab.bench import (
+    brand,
+    fig2,
+    fqi,
+    junk,
+    memory,
+    peer,
+    profile,
+    ros,
+    scale,
+    scale_ros,
+)
 from gdpsr_agent.lab.bench.common import now
 
 
@@ -28,9 +39,9 @@ def _load_text(load: dict | None) -> str:
 
 
 #: The sections with rows in the summary table, in the table's order.
-SUMMARY = (fqi, brand, ros, fig2)
+SUMMARY = (fqi, brand, ros, fig2, scale, scale_ros)
 #: Every section's report, in the order BENCHMARKS.md gives them.
-REPORTS = (profile, fqi, brand, ros, fig2, memory, peer, junk)
+REPORTS = (profile, fqi, brand, ros, fig2, memory, peer, junk, scale, scale_ros)
 
 
 def header(res: dict) -> str:

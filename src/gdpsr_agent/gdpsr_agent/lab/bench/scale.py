@@ -166,9 +166,13 @@ def grid_costs(rows: list, grid=GRID, window: int = WINDOW) -> list[dict]:
 def bench_scale(args) -> dict:
     """Per-iteration relearn / replan seconds and memory against trajectories, both learners."""
     out: dict = {"runs": {}}
-    plan = [("suffix", args.scale_budget, float("inf")), ("tpsr", args.scale_paper_budget, 0.0)]
+    # the paper's learner refits FQI on every stored trajectory at every iteration: its run
+    # stops at its own budget or time limit
+    plan = [
+        ("suffix", args.scale_budget, float("inf")),
+        ("tpsr", args.scale_paper_budget, float(args.scale_paper_limit)),
+    ]
     for kind, budget, limit in plan:
-        limit = limit or float(args.scale_paper_limit)
         say(f"[scale] {KINDS[kind][0]}: goal-directed gw25 run to {budget} trajectories ...")
         res = _in_child(_scale_child, (kind, int(budget), limit, args.seed), 4 * 3600)
         res["grid"] = grid_costs(res["rows"])

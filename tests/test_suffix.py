@@ -20,6 +20,7 @@ from gdpsr_agent.trajectory import Trajectory
 from gdpsr_env.gridworld import make_gridworld, parse_map
 from gdpsr_env.oracle import mdp_success, random_value
 from gdpsr_env.pomdp import POMDP
+from gdpsr_env.worlds import load_world
 
 # A 5-cell world: the goal is 3 moves from the start.
 TINY_MAP = """
@@ -267,3 +268,37 @@ def test_learner_beats_random_exploration_on_gw25():
         points = run_learning(world, learner, 200, 200, first_batch=10, seed=seed, n_eval=200)
         successes.append(points[-1][1])
     assert np.mean(successes) > 20 * random_value(world)
+
+
+def reference_successors(model, outcomes):
+    """The successor table by its definition, one context and pair at a time."""
+    A, K = model.n_actions, model.max_depth
+    active = model.active()
+    table = np.zeros((model.n_nodes_, A, len(outcomes)), dtype=np.int64)
+    for i, key in enumerate(model.keys_):
+        if key and key[0] <= time_token(0):
+            key = key[1:]  # a step-stamped context moves on like its plain one
+        for a in range(A):
+            for j, y in enumerate(outcomes):
+                nxt = (*key, model.token(a, y))[-K:]
+                # the deepest suffix of the next context that is a state
+                for k in range(len(nxt), -1, -1):
+                    c = model.index_.get(nxt[len(nxt) - k :])
+                    if c is not None and active[c]:
+                        table[i, a, j] = c
+                        break
+    return table
+
+
+@pytest.mark.parametrize(
+    ("depth", "timed", "min_count"), [(3, False, 1), (2, True, 1), (4, False, 3)]
+)
+def test_successors_are_the_deepest_state_after_each_pair(depth, timed, min_count):
+    world = load_world("gw25")
+    rng = np.random.default_rng(7)
+    learner = SuffixLearner(4, 16, max_depth=depth, timed=timed, min_count=min_count)
+    trajectories = learner.sample(world, 80, rng)
+    model = SuffixModel(4, 16, max_depth=depth, timed=timed, min_count=min_count)
+    model.fit(trajectories)
+    seen = np.flatnonzero(model.counts_[0].sum(axis=0) > 0)
+    assert np.array_equal(model.successors(seen), reference_successors(model, seen))

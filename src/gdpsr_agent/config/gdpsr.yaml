@@ -51,6 +51,7 @@
     max_trajectories: 0  # 0: learn until stopped
     step_timeout: 5.0
     checkpoint_dir: ""   # "" = no automatic checkpoints and no recording
+    checkpoint_period: 10.0  # s between automatic checkpoints (0: every iteration)
     load_checkpoint: ""  # checkpoint prefix to resume from at start-up
     bag_path: ""         # "" = <checkpoint_dir>/bag; "off" = no recording
     load_bag: ""         # bag folder to resume from at start-up

@@ -296,36 +296,43 @@ class SuffixModel:
 
         The successor of a node depends only on its newest ``max_depth - 1`` tokens, so it is
         computed once per node of at most that depth, shortest first: the deepest state of
-        ``key + pair`` is that node if it is a state, else the successor of ``key[1:]``.
+        ``key + pair`` is that node if it is a state, else the successor of ``key[1:]``. Level
+        by level, as array operations: a node's row starts as its suffix's and its children
+        that are states overwrite their entries.
         """
         outcomes = np.asarray(outcomes, dtype=np.int64)
-        A, K = int(self.n_actions), int(self.max_depth)
+        A, K, Y = int(self.n_actions), int(self.max_depth), self.n_outcomes
         index, keys = self.index_, self.keys_
+        n = self.n_nodes_
         active = self.active()
         depth = self.depths()
-        plain = np.fromiter(
-            (not k or k[0] > time_token(0) for k in keys), dtype=bool, count=self.n_nodes_
-        )
-        short = np.flatnonzero((depth <= K - 1) & plain)
-        short = short[np.argsort(depth[short], kind="stable")]
-        table = np.zeros((self.n_nodes_, A, outcomes.size), dtype=np.int64)
-        tokens = [[self.token(a, y) for y in outcomes] for a in range(A)]
-        for i in short:
-            key = keys[i]
-            base = table[index[key[1:]]] if key else None
-            row = table[i]
-            for a in range(A):
-                for j, tok in enumerate(tokens[a]):
-                    c = index.get((*key, tok))
-                    if c is None or not active[c]:
-                        c = base[a, j] if base is not None else 0
-                    row[a, j] = c
+        plain = np.fromiter((not k or k[0] > time_token(0) for k in keys), dtype=bool, count=n)
+        # (a step-stamped node's prefix is not a node: only plain nodes' are used)
+        suffix = np.fromiter((index.get(k[1:], 0) for k in keys), dtype=np.int64, count=n)
+        prefix = np.fromiter((index.get(k[:-1], -1) for k in keys), dtype=np.int64, count=n)
+        last = np.fromiter((k[-1] if k else -1 for k in keys), dtype=np.int64, count=n)
+        column = np.full(Y, -1, dtype=np.int64)
+        column[outcomes] = np.arange(outcomes.size)
+        pair = last >= 0
+        j = np.where(pair, column[np.where(pair, last % Y, 0)], -1)
+        # the children that are states and can be reached by a pair this table has a column for
+        child = plain & pair & active & (j >= 0) & (depth >= 1)
+        table = np.zeros((n, A, outcomes.size), dtype=np.int64)
+        for d in range(K):
+            level = np.flatnonzero(plain & (depth == d))
+            if level.size == 0:
+                break
+            if d:
+                table[level] = table[suffix[level]]
+            kids = np.flatnonzero(child & (depth == d + 1))
+            table[prefix[kids], last[kids] // Y, j[kids]] = kids
         stamped = time_token(0)
 
         def tail(k: tuple) -> int:
             if k and k[0] <= stamped:  # a step-stamped context moves on like its plain one
                 k = k[1:]
-            return index[k[len(k) - (K - 1) :]] if K > 1 and k else 0
+            # the newest K - 1 tokens (all of a shorter context)
+            return index[k[max(len(k) - (K - 1), 0) :]] if K > 1 and k else 0
 
         tails = np.fromiter((tail(k) for k in keys), dtype=np.int64, count=self.n_nodes_)
         return table[tails]

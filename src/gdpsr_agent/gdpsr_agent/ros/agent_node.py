@@ -30,6 +30,7 @@ Run: ``scripts/run gdpsr_agent agent_node`` (``--ros-args -p preset:=paper`` for
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from dataclasses import replace
@@ -314,7 +315,18 @@ PARAMS = (
         "checkpoint_dir",
         "",
         "Folder for checkpoints: agent/save with an empty path "
-        "writes <dir>/checkpoint; a non-empty value also saves after every iteration.",
+        "writes <dir>/checkpoint; a non-empty value also saves after iterations (see "
+        "checkpoint_period).",
+    ),
+    ParamSpec(
+        "checkpoint_period",
+        10.0,
+        "With checkpoint_dir: save after an iteration when the last automatic save is at "
+        "least this many seconds old (0: after every iteration), and always after the first "
+        "one and at the budget. A checkpoint holds every trajectory, so saving after every "
+        "iteration costs time that grows with the data; the bag records each trajectory "
+        "as it completes, and resuming learns again those the checkpoint lacks.",
+        in_range(0.0, 1e6),
     ),
     ParamSpec(
         "load_checkpoint", "", "Checkpoint path prefix to resume from at start-up.", read_only=True
@@ -377,6 +389,7 @@ class AgentNode(EpisodeNode):
         self._service_group = MutuallyExclusiveCallbackGroup()
         self.learner: Any = None  # the preset's learner, once the world is known
         self._announced_done = False
+        self._saved_at = -math.inf  # of the last automatic checkpoint (monotonic seconds)
         self._last_status = 0.0
         self._status_stale = False
         self._faults_total = 0
@@ -737,9 +750,16 @@ class AgentNode(EpisodeNode):
                 self._publish_status()
                 if self.session.episode is None:
                     self.kick()
-        if policy is not None and self.p["checkpoint_dir"]:
+        if policy is not None and self.p["checkpoint_dir"] and self._checkpoint_due(policy):
             self._save(str(Path(self.p["checkpoint_dir"]) / "checkpoint"))
+            self._saved_at = time.monotonic()
         return True
+
+    def _checkpoint_due(self, policy: InstalledPolicy) -> bool:
+        """Whether the automatic checkpoint is due after the iteration of ``policy``."""
+        budget = int(self.p["max_trajectories"])
+        final = 0 < budget <= policy.n_trajectories
+        return final or time.monotonic() - self._saved_at >= float(self.p["checkpoint_period"])
 
     def _publish_policy(self, policy: InstalledPolicy) -> None:
         snap = policy_to_snapshot(policy, float(self.p["gamma"]))

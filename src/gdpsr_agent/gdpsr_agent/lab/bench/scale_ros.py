@@ -57,6 +57,28 @@ def _wait(launch, condition, timeout: float, what: str):
     raise TimeoutError(f"no {what} within {timeout:.0f} s")
 
 
+def _watched_launch(run_dir: Path, params: Path, name: str):
+    """A launcher for ``params``, a status watcher, and the env statuses it receives.
+
+    Returns ``(launch, watcher, env_seen)``: ``env_seen`` fills with ``(perf_counter seconds,
+    actions executed)`` of every env status.
+    """
+    from gdpsr_agent.ros.status_client import StatusClient
+    from gdpsr_agent.tools.launch import Launch
+    from gdpsr_env.ros import interface as itf
+    from gdpsr_msgs.msg import EnvStatus
+
+    launch, watcher = Launch(run_dir, params), StatusClient(name)
+    env_seen: list[tuple[float, int]] = []
+    watcher.node.create_subscription(
+        EnvStatus,
+        itf.ENV_STATUS_TOPIC,
+        lambda m: env_seen.append((time.perf_counter(), int(m.actions_executed))),
+        itf.LATCHED_QOS,
+    )
+    return launch, watcher, env_seen
+
+
 def bench_scale_ros(args) -> dict:
     """The long run, its step rates, sizes and learning cycles, then the resume."""
     n = int(args.scale_ros_budget)
@@ -78,11 +100,7 @@ def bench_scale_ros(args) -> dict:
 
 def _long_run(args, run_dir: Path, n: int, block: int, checkpoints: bool) -> dict:
     """One run of the nodes to ``n`` trajectories, recording; its rates, cycles and sizes."""
-    from gdpsr_agent.ros.status_client import StatusClient
     from gdpsr_agent.tools.demo import write_params
-    from gdpsr_agent.tools.launch import Launch
-    from gdpsr_env.ros import interface as itf
-    from gdpsr_msgs.msg import EnvStatus
 
     if run_dir.exists():  # an earlier benchmark's run: its bag must not be resumed
         shutil.rmtree(run_dir)
@@ -106,14 +124,7 @@ def _long_run(args, run_dir: Path, n: int, block: int, checkpoints: bool) -> dic
         params.write_text(yaml.safe_dump(conf, sort_keys=False))
     what = "recording" + ("" if checkpoints else ", no checkpoints")
     say(f"[scale_ros] env + agent nodes (default learner, {what}) to {n} trajectories ...")
-    launch, watcher = Launch(run_dir, params), StatusClient("gdpsr_bench_scale")
-    env_seen: list[tuple[float, int]] = []
-    watcher.node.create_subscription(
-        EnvStatus,
-        itf.ENV_STATUS_TOPIC,
-        lambda m: env_seen.append((time.perf_counter(), int(m.actions_executed))),
-        itf.LATCHED_QOS,
-    )
+    launch, watcher, env_seen = _watched_launch(run_dir, params, "gdpsr_bench_scale")
     sizes: list[dict] = []
     try:
         launch.start("env")
@@ -330,25 +341,13 @@ def rate_inside(steps: list[np.ndarray], cycles: np.ndarray) -> dict:
 
 def _resume(run_dir: Path, params: Path, n: int) -> dict:
     """Restart both nodes with ``resume:=true``: seconds from the agent's start to acting."""
-    from gdpsr_agent.ros.status_client import StatusClient
-    from gdpsr_agent.tools.launch import Launch
-    from gdpsr_env.ros import interface as itf
-    from gdpsr_msgs.msg import EnvStatus
-
     conf = yaml.safe_load(params.read_text())
     agent = conf["/**/gdpsr_agent"]["ros__parameters"]
     agent["resume"] = True
     agent["max_trajectories"] = n + 20  # a few more, so that it acts again
     again = run_dir / "params-resume.yaml"
     again.write_text(yaml.safe_dump(conf, sort_keys=False))
-    launch, watcher = Launch(run_dir, again), StatusClient("gdpsr_bench_resume")
-    env_seen: list[tuple[float, int]] = []
-    watcher.node.create_subscription(
-        EnvStatus,
-        itf.ENV_STATUS_TOPIC,
-        lambda m: env_seen.append((time.perf_counter(), int(m.actions_executed))),
-        itf.LATCHED_QOS,
-    )
+    launch, watcher, env_seen = _watched_launch(run_dir, again, "gdpsr_bench_resume")
     try:
         launch.start("env")
         _wait(launch, lambda: env_seen, 60, "env status")

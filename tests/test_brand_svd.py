@@ -108,6 +108,25 @@ def test_reorthogonalize_preserves_the_matrix():
     np.testing.assert_allclose(svd.to_dense(), before, atol=1e-6)
 
 
+@pytest.mark.parametrize("sparse", [False, True])
+def test_column_update_is_exact_when_the_other_columns_lose_a_direction(sparse):
+    # Column 0 alone carries one of X's two directions, so V's other rows are rank deficient:
+    # the Cholesky right side cannot be used and the Householder one must give the same.
+    rng = np.random.default_rng(3)
+    X = np.zeros((8, 6))
+    X[:, 1:] = rng.standard_normal((8, 1)) @ rng.standard_normal((1, 5))
+    X[:, 0] = rng.standard_normal(8)
+    svd = IncrementalSVD(4)
+    svd.add_rows(8)
+    svd.add_columns(6)
+    svd.update_columns(np.arange(6), X)
+    delta = rng.standard_normal((8, 1))
+    svd.update_columns(np.array([0]), sp.csc_matrix(delta) if sparse else delta)
+    X[:, [0]] += delta
+    np.testing.assert_allclose(svd.to_dense(), X, atol=1e-10)
+    assert_matches_batch(svd, X, rank=2, tol=1e-8)
+
+
 def test_checkpoint_round_trip():
     svd, _ = stream(0.9, seed=7, with_rows=False)
     copy = IncrementalSVD.from_arrays({k: np.array(v) for k, v in svd.to_arrays().items()})

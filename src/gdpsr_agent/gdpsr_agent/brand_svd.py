@@ -23,6 +23,9 @@ __all__ = ["IncrementalSVD", "limit_blas_threads"]
 _CONTROLLER: object | None = None
 #: :meth:`IncrementalSVD.recompute` takes a dense SVD of matrices with at most this many entries.
 _DENSE_RECOMPUTE = 40_000
+#: The column update's Cholesky right side is used while the condition number of its factor is
+#: at most this (orthonormal to about eps times its square, as the left side's 1e-8 check).
+_CHOLESKY_COND = 1e4
 
 
 @contextlib.contextmanager
@@ -201,7 +204,8 @@ class IncrementalSVD:
         This is ``update(delta, B)`` with ``B = [e_j for j in columns]``. The right-hand side is
         handled through the indicator structure: ``VᵀB`` is rows of ``V``, and the new right
         basis is ``[e_J, orth(V with rows J zeroed)]``, so no dense ``(n, c)`` matrix is formed
-        and the V side costs O(n r²) (a thin QR of ``V``'s other rows) plus O(c r). The left
+        and the V side costs O(n r²) (two products with ``V``: the Gram matrix of its other rows,
+        whose Cholesky factor stands in for their QR, and the rotation) plus O(c r). The left
         residual is split through its ``c x c`` Gram matrix (one BLAS-3 product), falling back
         to a Householder QR when that would lose orthogonality.
 
@@ -237,18 +241,46 @@ class IncrementalSVD:
             self._after_update()
             return
         self.S = self.S * self.forgetting
+        # The fast right side (Cholesky of a small Gram matrix) is exact to rounding unless
+        # V's other rows are nearly rank deficient; the update is then done with a Householder
+        # QR of them.
+        for householder in (False, True):
+            factors = self._columns_step(columns, delta, householder)
+            if factors is not None:
+                break
+        self.U, self.S, self.V = factors
+        self._after_update()
+
+    def _columns_step(
+        self, columns: np.ndarray, delta: np.ndarray | sp.spmatrix, householder: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The factors after adding ``delta`` to ``columns`` (``S`` already scaled by ``λ``).
+
+        Right side: ``V = e_J V_J + V_o`` (``V_o``: V with rows J zeroed) and ``V_o = Q' R'``
+        with ``Q'`` orthonormal. Without ``householder``, ``R'`` is the Cholesky factor of the
+        small Gram matrix ``V_oᵀV_o = VᵀV - V_JᵀV_J`` and ``Q' = V_o R'⁻¹`` is never formed:
+        the new ``V`` is one product of ``V`` with an ``r x r`` matrix, its rows J overwritten
+        (O(n r²) in BLAS-3 instead of a Householder QR and two row gathers). ``Q'`` is then
+        orthonormal to about ``eps κ(R')²``, so that path is taken only while ``κ(R')`` is at
+        most ``_CHOLESKY_COND``; otherwise this returns None. With ``householder`` it always
+        returns.
+        """
+        n = self.V.shape[0]
         r = self.rank
         c = columns.size
-        # Right side: V = e_J V_J + emb(Q') R' with Q' R' the QR of V's other rows.
         V_J = self.V[columns]
-        mask = np.ones(n, dtype=bool)
-        mask[columns] = False
-        others = np.flatnonzero(mask)
-        Q_other, R_other = _qr(self.V[others])
-        # Coordinates in the right basis [e_J, emb(Q')].
+        if householder:
+            mask = np.ones(n, dtype=bool)
+            mask[columns] = False
+            others = np.flatnonzero(mask)
+            Q_other, R_other = _qr(self.V[others])
+        else:
+            R_other = _cholesky_r(self.V.T @ self.V - V_J.T @ V_J)
+            if R_other is None or (r and np.linalg.cond(R_other) > _CHOLESKY_COND):
+                return None
+        # Coordinates in the right basis [e_J, Q'].
         coords = np.vstack([V_J, R_other])  # (c + r', r)
-        core = np.zeros((r, coords.shape[0]))
-        core[:] = self.S[:, None] * coords.T
+        core = self.S[:, None] * coords.T
         # Left side: the Gram-matrix split (fast); if the rotated U is not orthonormal to
         # 1e-8 (a nearly dependent residual), redo it with a Householder QR (robust).
         UA, W, M, RA = _project_gram(self.U, delta)
@@ -258,20 +290,20 @@ class IncrementalSVD:
             U_new = self.U @ (u[:r, :keep] - UA @ Mu) + delta @ Mu
         else:
             U_new = self.U @ u[:r, :keep] + W @ Mu  # [U P] u, P = W M not formed
-        gram = U_new.T @ U_new
-        if np.abs(gram - np.eye(keep)).max() > 1e-8:
+        if not _orthonormal(U_new):
             dense = delta.toarray() if sp.issparse(delta) else delta
             UA, P, RA = _project(self.U, dense)
             u, s, vt, keep = self._core_svd(core, UA, RA, c)
             U_new = np.hstack([self.U, P]) @ u[:, :keep]
         v = vt[:keep].T
-        self.U = U_new
-        V_new = np.empty((n, keep))
+        if householder:
+            V_new = np.empty((n, keep))
+            V_new[others] = Q_other @ v[c:]
+        else:
+            # V_o R'⁻¹ v' on every row; rows J of V_o are zero, so they are overwritten.
+            V_new = self.V @ la.solve_triangular(R_other, v[c:], check_finite=False)
         V_new[columns] = v[:c]
-        V_new[others] = Q_other @ v[c:]
-        self.V = V_new
-        self.S = s[:keep]
-        self._after_update()
+        return U_new, s[:keep], V_new
 
     def _core_svd(
         self, core: np.ndarray, UA: np.ndarray, RA: np.ndarray, c: int
@@ -385,6 +417,22 @@ def _qr(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         k = min(m, c)
         return np.zeros((m, k)), np.zeros((k, c))
     return la.qr(X, mode="economic", check_finite=False)
+
+
+def _cholesky_r(G: np.ndarray) -> np.ndarray | None:
+    """Upper-triangular ``R`` with ``RᵀR = G`` (a symmetrised Gram matrix), or None if not PD."""
+    if G.size == 0:
+        return np.zeros(G.shape)
+    try:
+        return la.cholesky((G + G.T) / 2, lower=False, check_finite=False)
+    except la.LinAlgError:
+        return None
+
+
+def _orthonormal(Q: np.ndarray, tol: float = 1e-8) -> bool:
+    """Whether the columns of ``Q`` are orthonormal to ``tol`` (largest Gram-matrix error)."""
+    k = Q.shape[1]
+    return bool(np.abs(Q.T @ Q - np.eye(k)).max() <= tol) if k else True
 
 
 def _svd(K: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -105,3 +105,34 @@ def test_paper_preset_runs_the_papers_learner(nodes, ros_context):
         assert nodes.stop(agent) == 0 and nodes.stop(env) == 0
     finally:
         client.close()
+
+
+def test_learning_share_rests_the_learning_thread(nodes, ros_context):
+    # learning_share 0.01: after a cycle of d seconds the thread rests 99 d, so two planned
+    # iterations are at least 99 times the first one's relearn + replan apart (acting goes on).
+    # With batch 1 an unrested thread plans about once per trajectory, much sooner.
+    client = RosClient(ros_context)
+    try:
+        box = statuses(client)
+        agent = nodes.start(
+            "gdpsr_agent", "agent_node", "--ros-args", "-p", "eval_every:=0", "-p", "seed:=5",
+            "-p", "learning_share:=0.01", "-p", "batch:=1", "-p", "max_trajectories:=400",
+        )  # fmt: skip
+        wait_for_publisher(client, "learning_status")
+        env = nodes.start("gdpsr_env", "env_node", "--ros-args", "-p", "seed:=5")
+        latest(box, lambda s: s.done, 120, f"the budget\n{nodes.log_of(agent)}")
+        first = {}
+        for s in list(box):
+            if s.iteration and s.iteration not in first:
+                first[s.iteration] = s
+        seen = sorted(first)
+        assert len(seen) >= 2, seen
+        for a, b in zip(seen, seen[1:], strict=False):
+            sa, sb = first[a], first[b]
+            gap = (sb.header.stamp.sec - sa.header.stamp.sec) + (
+                sb.header.stamp.nanosec - sa.header.stamp.nanosec
+            ) * 1e-9
+            assert gap >= 0.9 * 99 * (sa.relearn_seconds + sa.replan_seconds), (a, b, gap)
+        assert nodes.stop(agent) == 0 and nodes.stop(env) == 0
+    finally:
+        client.close()

@@ -57,6 +57,7 @@
     load_bag: ""         # bag folder to resume from at start-up
     resume: false        # resume from <checkpoint_dir>'s checkpoint and bag
     sync_learning: false # true: wait between episodes for each due relearn (simulated worlds)
+    learning_share: 0.5  # largest share of the time the learning thread takes (sync_learning false)
     publish_markers: false  # agent/markers for RViz/Foxglove (needs the env's visualize)
     seed: 0
     autostart: true      # lifecycle: configure + activate at start-up (false: unconfigured)

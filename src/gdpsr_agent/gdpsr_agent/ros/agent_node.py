@@ -68,6 +68,12 @@ STATUS_MIN_INTERVAL = 0.5
 #: the timeout catches the rest (a resumed run, a parameter change).
 LEARN_POLL_SECONDS = 0.02
 
+
+def learning_pause(cycle_seconds: float, share: float) -> float:
+    """Seconds the learning thread rests after a cycle so that it takes ``share`` of the time."""
+    return cycle_seconds * (1.0 - share) / share if share < 1.0 else 0.0
+
+
 #: Every topic the agent's bag may carry, with the QoS its publisher offers (recorded as
 #: rosbag2 does, so a replay offers the same: latched topics stay transient local).
 RECORDED_QOS: dict[str, QoSProfile] = {
@@ -355,6 +361,15 @@ PARAMS = (
         "in-process). For simulated worlds; on a robot leave it false: acting never waits and "
         "episodes continue on the old policy while learning runs.",
         read_only=True,
+    ),
+    ParamSpec(
+        "learning_share",
+        0.5,
+        "With sync_learning false: the largest share of the time the learning thread may "
+        "take. It shares the agent's interpreter with acting, and a cycle grows with the "
+        "data; after a cycle of d seconds it waits d (1 - share) / share before the next, "
+        "which then learns every trajectory completed meanwhile. 1: no wait.",
+        in_range(0.0, 1.0, lo_open=True),
     ),
     ParamSpec(
         "resume",
@@ -700,6 +715,7 @@ class AgentNode(EpisodeNode):
         """The learning thread: run every due cycle until the node closes."""
         while not self._stop_learning.is_set():
             self._learn_wake.clear()  # before looking: a completion from now on wakes the wait
+            started = time.monotonic()
             try:
                 learned = self._learn_cycle()
             except Exception as exc:  # noqa: BLE001 - a fault halts learning, not the node
@@ -708,6 +724,11 @@ class AgentNode(EpisodeNode):
                 return
             if not learned:
                 self._learn_wake.wait(LEARN_POLL_SECONDS)
+            elif not self.p["sync_learning"]:
+                # Python threads share one interpreter: a learning thread that never rests
+                # takes more of the acting's time as its cycles grow with the data.
+                share = float(self.p["learning_share"])
+                self._stop_learning.wait(learning_pause(time.monotonic() - started, share))
 
     def _learn_cycle(self) -> bool:
         """Relearn + replan on the next due batch, outside the session lock.

@@ -180,6 +180,8 @@ def _long_run(args, run_dir: Path, n: int, block: int, checkpoints: bool) -> dic
         "windows": detail,
         "sync_learning": False,
         "checkpoints": checkpoints,
+        "learning_share": _agent_default("learning_share"),
+        "checkpoint_period": _agent_default("checkpoint_period"),
     }
     say(
         f"[scale_ros] steps/s over the first {block} trajectories {rates['first_rate']:.0f}, "
@@ -207,6 +209,13 @@ def _long_run(args, run_dir: Path, n: int, block: int, checkpoints: bool) -> dic
     return out
 
 
+def _agent_default(name: str):
+    """The agent node's default of parameter ``name`` (the long run sets neither)."""
+    from gdpsr_agent.ros.agent_node import PARAMS
+
+    return next(p.default for p in PARAMS if p.name == name)
+
+
 def window_detail(part: list[np.ndarray], cycles: np.ndarray) -> dict:
     """What a window of trajectories is made of: steps, step intervals, learning's share.
 
@@ -223,7 +232,8 @@ def window_detail(part: list[np.ndarray], cycles: np.ndarray) -> dict:
         ``steps_per_trajectory``; ``median_ms`` and ``mean_ms`` of the intervals between an
         episode's actions (a median that holds while the mean grows means some steps wait,
         not all); ``cycle_share`` (the time inside learning cycles over the window's span)
-        and ``mean_cycle`` (seconds).
+        and ``mean_cycle`` (seconds); ``trajectories_per_cycle``, the window's trajectories
+        over its cycles (how many each new policy waits for).
 
     """
     a, b = part[0][0], part[-1][-1]
@@ -236,6 +246,7 @@ def window_detail(part: list[np.ndarray], cycles: np.ndarray) -> dict:
         "mean_ms": float(within.mean() * 1e3),
         "cycle_share": float(dur.sum() / (b - a)),
         "mean_cycle": float(dur.mean()) if dur.size else float("nan"),
+        "trajectories_per_cycle": float(len(part) / dur.size) if dur.size else float("nan"),
     }
 
 
@@ -426,9 +437,17 @@ def report(res: dict, args) -> str:
             "(the typical step is as fast; more steps wait behind the learning thread, which "
             "shares the agent's interpreter); learning cycles cover "
             f"{f['cycle_share']:.0%} and {last['cycle_share']:.0%} of the time (mean cycle "
-            f"{f['mean_cycle']:.3f} and {last['mean_cycle']:.3f} s), and after every plan the "
-            "agent saves a checkpoint of every trajectory so far (outside the cycle's relearn "
-            "and replan seconds), a cost that grows with the data.",
+            f"{f['mean_cycle']:.3f} and {last['mean_cycle']:.3f} s; "
+            f"{f.get('trajectories_per_cycle', float('nan')):.1f} and "
+            f"{last.get('trajectories_per_cycle', float('nan')):.1f} trajectories per cycle)."
+            + (
+                f" The agent's defaults: the learning thread takes at most "
+                f"`learning_share` = {r['learning_share']:g} of the time (it rests after each "
+                "cycle; the next learns every trajectory completed meanwhile), and saves a "
+                f"checkpoint at most every `checkpoint_period` = {r['checkpoint_period']:g} s."
+                if "learning_share" in r
+                else ""
+            ),
             "",
         ]
     plain = r.get("no_checkpoint")

@@ -12,6 +12,8 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
+#: Seconds a service client waits after its service appears before its first request.
+SERVICE_GRACE = 0.5
 RUN = ROOT / "scripts" / "run"
 #: Agent parameters of small but real learning runs of the paper's learner (whose status,
 #: snapshot and checkpoint hold the most to check): 20 trajectories, then batches of 10. The
@@ -132,6 +134,7 @@ class RosClient:
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.received: dict[str, list] = {}
+        self._clients: dict[tuple, Any] = {}
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
@@ -157,10 +160,22 @@ class RosClient:
         return box
 
     def call(self, srv_type: type, name: str, request: Any, timeout: float = 20.0) -> Any:
-        """Call service ``name`` (waiting for it) and return the response."""
-        client = self.node.create_client(srv_type, name)
-        if not client.wait_for_service(timeout_sec=timeout):
-            raise AssertionError(f"service {name} not available after {timeout} s")
+        """Call service ``name`` (waiting for it) and return the response.
+
+        One client per service, kept: a new client's first request can reach the server
+        before the server has discovered the client's response reader, and rmw_fastrtps then
+        waits only briefly before sending the response to nobody (lost, on a loaded machine).
+        So a new client (or one whose server went away) waits ``SERVICE_GRACE`` seconds after
+        the service appears.
+        """
+        key = (srv_type, name)
+        client = self._clients.get(key)
+        if client is None or not client.service_is_ready():  # new, or its server restarted
+            client = client or self.node.create_client(srv_type, name)
+            if not client.wait_for_service(timeout_sec=timeout):
+                raise AssertionError(f"service {name} not available after {timeout} s")
+            time.sleep(SERVICE_GRACE)
+            self._clients[key] = client
         future = client.call_async(request)
         wait_for(future.done, timeout, f"response of {name}")
         return future.result()

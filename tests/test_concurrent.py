@@ -75,13 +75,15 @@ def test_service_and_parameter_calls_during_learning(nodes, ros_context, tmp_pat
                 loads += 1
         d = client.call(DescribeEnv, itf.DESCRIBE_SERVICE, DescribeEnv.Request())
         assert (d.world, d.n_actions, d.n_observations, d.max_steps) == ("gw25", 4, 16, 11)
-        # Learning went on throughout; a budget set now is reached exactly.
+        # Learning went on throughout; a budget set now is reached exactly. The latest status
+        # can be a learning cycle or half a second old (tens of trajectories): the budget
+        # leaves room for that.
         n = box[-1].n_trajectories
-        [ok] = set_parameters(client, "gdpsr_agent", max_trajectories=n + 30)
+        [ok] = set_parameters(client, "gdpsr_agent", max_trajectories=n + 300)
         assert ok.successful, ok.reason
         done = latest(box, lambda s: s.done, 180, f"the budget\n{nodes.log_of(agent)}")
         # A load abandons the episode in progress (counted as dropped), nothing else does.
-        assert done.n_trajectories == n + 30 and done.n_dropped_episodes <= loads
+        assert done.n_trajectories == n + 300 and done.n_dropped_episodes <= loads
         assert done.iteration > first.iteration
         assert done.epsilon == pytest.approx(0.1 + 0.01 * (ROUNDS - 1))
         e = latest(

@@ -131,3 +131,32 @@ def test_out_of_range_fields_are_a_value_error():
         wire.encode_action(1, 1, 2**31, 0)
     with pytest.raises(ValueError, match="out of range"):
         wire.encode_observation(1, -1, 0, 0, 0.0, False, False, 0)
+
+
+def test_filter_state_is_the_bags_cdr_and_rclpy_reads_it():
+    # Both sequences empty, odd and even lengths: each moves the next field's alignment.
+    from mcap_ros2._dynamic import serialize_dynamic
+    from rclpy.serialization import deserialize_message
+
+    from gdpsr_agent.storage.bag import message_definition
+    from gdpsr_msgs.msg import FilterState
+
+    name = "gdpsr_msgs/msg/FilterState"
+    enc = serialize_dynamic(name, message_definition(name))[name]
+    rng = np.random.default_rng(1)
+    for n in range(5):
+        for m in range(5):
+            b, q = rng.normal(size=n), rng.normal(size=m) * 100
+            stamp = int(rng.integers(0, 2**31 * 10**9))
+            episode, step, iteration = (int(v) for v in rng.integers(0, 2**32, size=3))
+            action, greedy = int(rng.integers(-(2**31), 2**31)), bool(rng.integers(2))
+            msg = FilterState(
+                episode_id=episode, step=step, action=action, greedy=greedy, iteration=iteration
+            )
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 10**9)
+            msg.state, msg.q_values = b.tolist(), q.tolist()
+            data = wire.encode_filter_state(episode, step, b, q, action, greedy, iteration, stamp)
+            assert data == enc(msg), (n, m)
+            assert deserialize_message(data, FilterState) == msg
+    with pytest.raises(ValueError, match="FilterState"):
+        wire.encode_filter_state(-1, 1, [], [], 0, False, 0, 0)

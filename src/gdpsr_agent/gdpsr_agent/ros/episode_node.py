@@ -433,18 +433,13 @@ class EpisodeNode(ManagedNode):
         self._action_pub.publish(data)
         self.on_sent(d, data, now.nanoseconds)
         if self._state_pub.get_subscription_count() == 0:
-            return  # nobody listens: building and publishing it cost ~1/3 of a step
-        st = FilterState(
-            episode_id=d.episode_id,
-            step=d.step,
-            action=d.action,
-            greedy=d.greedy,
-            iteration=d.iteration,
-        )
-        st.header.stamp = now.to_msg()
-        st.state = d.state.tolist()
-        st.q_values = d.q_values.tolist()
-        self._state_pub.publish(st)
+            return  # nobody listens: building it as an rclpy message cost ~1/3 of a step
+        self._state_pub.publish(
+            wire.encode_filter_state(
+                d.episode_id, d.step, d.state, d.q_values, d.action, d.greedy, d.iteration,
+                now.nanoseconds,
+            )
+        )  # fmt: skip
 
     def _on_observation(self, data: bytes) -> None:
         stamp_ns = self.get_clock().now().nanoseconds  # when it was taken (the bag's log time)

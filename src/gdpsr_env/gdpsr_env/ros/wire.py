@@ -1,6 +1,7 @@
-"""The two lockstep messages, ``Action`` and ``Observation``, as CDR bytes.
+"""The per-step messages, ``Action``, ``Observation`` and ``FilterState``, as CDR bytes.
 
-Every env↔agent step is one ``Action`` and one ``Observation``. Building rclpy's message objects
+Every env↔agent step is one ``Action`` and one ``Observation``, and a ``FilterState`` while
+someone (a viewer, a bag) subscribes to it. Building rclpy's message objects
 for them (their ``__init__`` and checked property setters) and converting them to and from C
 costs ~40 µs per message here and a round trip as much again; these small fixed layouts are
 packed and unpacked with :mod:`struct` instead, and the nodes publish and take the bytes
@@ -14,7 +15,10 @@ from __future__ import annotations
 
 import functools
 import struct
+from collections.abc import Sequence
 from typing import NamedTuple
+
+import numpy as np
 
 __all__ = [
     "ActionFields",
@@ -22,6 +26,7 @@ __all__ = [
     "decode_action",
     "decode_observation",
     "encode_action",
+    "encode_filter_state",
     "encode_observation",
 ]
 
@@ -36,6 +41,12 @@ _STAMP = struct.Struct("<iII")  # sec, nanosec, frame_id length (with its NUL)
 _ACTION_FIELDS = struct.Struct("<IIi")
 _OBSERVATION_FIELDS = struct.Struct("<IIii")
 _OBSERVATION_TAIL = struct.Struct("<dBB")
+# FilterState: header (empty frame_id), episode_id, step, then the state's length; the two
+# float64 sequences follow (8-aligned when not empty), then action, greedy and iteration.
+_FILTER_HEAD = struct.Struct("<4siII4xIII")
+_FILTER_LENGTH = struct.Struct("<I")
+_FILTER_TAIL = struct.Struct("<iB3xI")
+_PAD4 = b"\0" * 4
 
 
 class ActionFields(NamedTuple):
@@ -129,6 +140,42 @@ def encode_observation(
         )  # fmt: skip
     except struct.error as exc:
         raise ValueError(f"Observation field out of range: {exc}") from exc
+
+
+def encode_filter_state(
+    episode_id: int,
+    step: int,
+    state: Sequence[float],
+    q_values: Sequence[float],
+    action: int,
+    greedy: bool,
+    iteration: int,
+    stamp_ns: int,
+) -> bytes:
+    """CDR bytes of a ``FilterState`` stamped ``stamp_ns`` (its ``frame_id`` is empty).
+
+    ``state`` and ``q_values`` are float64 vectors (numpy arrays or sequences). Raises
+    ValueError when a field does not fit its type.
+    """
+    sec, nanosec = _stamp(stamp_ns)
+    b = np.ascontiguousarray(state, dtype="<f8").ravel()
+    q = np.ascontiguousarray(q_values, dtype="<f8").ravel()
+    try:
+        parts = [_FILTER_HEAD.pack(CDR_LE, sec, nanosec, 1, episode_id, step, b.size)]
+        at = _FILTER_HEAD.size - 4  # offsets count from the end of the encapsulation header
+        if b.size:
+            parts += [_PAD4, b.tobytes()]  # at is 28: 4 bytes to the doubles' alignment
+            at += 4 + 8 * b.size
+        parts.append(_FILTER_LENGTH.pack(q.size))
+        at += 4
+        if q.size:
+            if at % 8:
+                parts.append(_PAD4)
+            parts.append(q.tobytes())
+        parts.append(_FILTER_TAIL.pack(action, bool(greedy), iteration))
+    except struct.error as exc:
+        raise ValueError(f"FilterState field out of range: {exc}") from exc
+    return b"".join(parts)
 
 
 def _header(data: bytes) -> tuple[int, int, str, int]:

@@ -74,6 +74,21 @@ def test_point_based_value_iteration_on_the_true_model_is_near_the_optimum():
         plan_alpha(psr, np.zeros((3, 2)), 11)
 
 
+def test_the_operators_are_the_dense_regression():
+    # computed one (a, y) at a time to bound memory: the same sum as the dense einsum
+    from gdpsr_agent.psr.model import _operators
+
+    rng = np.random.default_rng(3)
+    n_h, n_a, n_y, k, n_s = 50, 3, 4, 5, 20
+    Bh, S = rng.normal(size=(n_h, k)), rng.normal(size=(n_s, k))
+    succ = rng.integers(0, n_s, size=(n_h, n_a, n_y))
+    coef = rng.random((n_h, n_a, n_y))
+    Ginv = np.linalg.inv(Bh.T @ Bh + np.eye(k))
+    dense = np.einsum("hayi,hj->ayij", coef[..., None] * S[succ], Bh) @ Ginv
+    np.testing.assert_allclose(_operators(Bh, S, succ, coef, Ginv), dense, rtol=1e-10,
+                               atol=1e-12)  # fmt: skip
+
+
 def test_the_filter_keeps_the_state_on_a_fault():
     psr = exact_psr(GW25)
     b = psr.b1.copy()

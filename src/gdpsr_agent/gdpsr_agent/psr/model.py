@@ -155,15 +155,17 @@ def spectral_psr(
         Relative ridge of the least-squares fits (a multiple of the Gram matrix's trace / k).
 
     """
+    A, Y = int(model.n_actions), model.n_outcomes
+    succ = model.successors(np.arange(Y))  # (n_nodes, A, Y) next node (first: its peak is 2×)
     P, R = model.predictions()  # (n_nodes, A, Y)
-    A, Y = P.shape[1], P.shape[2]
-    succ = model.successors(np.arange(Y))  # (n_nodes, A, Y) next node
     counts = model.counts_.sum(axis=(1, 2))
     whole = np.fromiter((bool(k) and k[0] == START for k in model.keys_), bool, model.n_nodes_)
     H = np.flatnonzero(whole & (counts > 0))
     if H.size == 0:
         raise ValueError("no history: fit the suffix model first")
     w = counts[H]
+    expected = (P[H] * R[H]).sum(axis=2)  # (nH, A) expected immediate reward
+    del R  # the largest arrays of an estimate are per node: each is freed once used
     long_tests = [tuple(int(x) for x in test) for test in tests]
     width = A * Y + len(long_tests)
     # the longer tests in lexicographic order, so that each shares the steps of the prefix it
@@ -200,12 +202,13 @@ def spectral_psr(
     # for control (the one that ends the episode at the goal) would otherwise be lost in the
     # rank-k approximation of the common ones.
     scale = 1.0 / np.sqrt((F * w[:, None]).sum(axis=0) / w.sum() + 1e-6)
-    F = F * (np.sqrt(w)[:, None] * scale[None, :])
+    F *= np.sqrt(w)[:, None] * scale[None, :]
     # the test space's basis from the Gram matrix of the (weighted) histories' predictions
     gram = F.T @ F
+    del F
     evals, evecs = np.linalg.eigh(gram)
     order = np.argsort(evals)[::-1]
-    k = int(min(rank, F.shape[1], H.size))
+    k = int(min(rank, width, H.size))
     U = evecs[:, order[:k]]
     sv = np.sqrt(np.clip(evals[order[: min(20, evals.size)]], 0.0, None))
 
@@ -225,14 +228,32 @@ def spectral_psr(
     # successors' states, once per distinct successor node
     nxt = succ[H]  # (nH, A, Y)
     uniq, inverse = np.unique(nxt, return_inverse=True)
-    S = states(uniq)[inverse.reshape(nxt.shape)]  # (nH, A, Y, k)
-    target = P[H][..., None] * S  # P(y | h, a) b_hay
-    B = np.einsum("hayi,hj->ayij", target * w[:, None, None, None], Bh) @ Ginv
-    expected = (P[H] * R[H]).sum(axis=2)  # (nH, A) expected immediate reward
+    inverse = inverse.reshape(nxt.shape)
+    S = states(uniq)
+    B = _operators(Bh, S, inverse, P[H] * w[:, None, None], Ginv)
     r = (Ginv @ (Bh * w[:, None]).T @ expected).T  # (A, k)
     root = np.array([model.index_[(START,)]])
     b1 = states(root)[0]
     return PredictiveState(b1=b1, b_inf=b_inf, B=B, r=r, singular_values=sv)
+
+
+def _operators(
+    Bh: np.ndarray, S: np.ndarray, succ: np.ndarray, coef: np.ndarray, Ginv: np.ndarray
+) -> np.ndarray:
+    """``B_ay = Σ_h coef[h, a, y] S[succ[h, a, y]] Bh[h]ᵀ G⁻¹``: every operator's regression.
+
+    ``Bh`` ``(nH, k)`` the histories' states, ``S`` the distinct successors' states, ``succ``
+    ``(nH, A, Y)`` indices into ``S``, ``coef`` ``(nH, A, Y)`` the weights ``w_h P(y | h, a)``.
+    One ``(a, y)`` at a time: the ``(nH, A, Y, k)`` array of every history's weighted
+    successor states would take 4 GiB at 10,000 GW-25 trajectories.
+    """
+    n_a, n_y = succ.shape[1], succ.shape[2]
+    k = Bh.shape[1]
+    B = np.empty((n_a, n_y, k, k))
+    for a in range(n_a):
+        for y in range(n_y):
+            B[a, y] = (S[succ[:, a, y]] * coef[:, a, y, None]).T @ Bh
+    return B @ Ginv
 
 
 def heldout_loglik(

@@ -140,8 +140,12 @@ class SuffixModel:
         if i is None:
             i = len(self.keys_)
             if i == self._counts.shape[0]:  # grow by doubling: amortised O(1) per node
-                self._counts = np.concatenate([self._counts, np.zeros_like(self._counts)])
-                self._rewards = np.concatenate([self._rewards, np.zeros_like(self._rewards)])
+                # np.zeros maps untouched pages lazily: the unused half costs no memory
+                for name in ("_counts", "_rewards"):
+                    old = getattr(self, name)
+                    grown = np.zeros((2 * old.shape[0], *old.shape[1:]))
+                    grown[: old.shape[0]] = old
+                    setattr(self, name, grown)
             self.index_[key] = i
             self.keys_.append(key)
         return i
@@ -325,7 +329,8 @@ class SuffixModel:
         j = np.where(pair, column[np.where(pair, last % Y, 0)], -1)
         # the children that are states and can be reached by a pair this table has a column for
         child = plain & pair & active & (j >= 0) & (depth >= 1)
-        table = np.zeros((n, A, outcomes.size), dtype=np.int64)
+        # node indices: int32 halves the largest array of a PSR estimate
+        table = np.zeros((n, A, outcomes.size), dtype=np.int32 if n < 2**31 else np.int64)
         for d in range(K):
             level = np.flatnonzero(plain & (depth == d))
             if level.size == 0:

@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 
 from gdpsr_agent.acting.session import AgentSession
-from gdpsr_agent.lab.registry import ExperimentSpec
+from gdpsr_agent.lab.registry import ExperimentSpec, RunResult
 from gdpsr_agent.lab.results import (
     RETURN_CSV_FIELDS,
+    markdown_paired,
     markdown_returns,
+    paired_differences,
     read_csv,
     summarise,
     write_results,
@@ -221,6 +223,26 @@ def test_results_of_a_reward_world_carry_returns(tiger_result, tmp_path):
     np.testing.assert_allclose(back[0].returns["return_mean"], curve["return_mean"], rtol=1e-5)
     table = markdown_returns(tiger_result.summary(), tiger_result.oracle)
     assert "POMDP optimum | | 107.08" in table and "uniform random" in table
+
+
+def test_curves_of_a_reward_world_are_paired_by_return():
+    # success is 0 in every run of a world without a goal: its pairs compare returns
+    def run(method, i, returns):
+        points = [(100, 0.0), (200, 0.0)]
+        rets = [(m, m - 1, m + 1, m / 10, 0.0, 0.0) for m in returns]
+        return RunResult("tiger", method, 0.1, i, 0, points, [0.0, 0.0], 1.0, returns=rets)
+
+    runs = [run("a", 0, [10.0, 30.0]), run("a", 1, [20.0, 50.0]),
+            run("b", 0, [0.0, 10.0]), run("b", 1, [0.0, 20.0])]  # fmt: skip
+    [(_, m1, se1, k1), (_, m2, _, _)] = paired_differences(
+        runs, ("a", 0.1), ("b", 0.1), [100, 200], "return"
+    )
+    assert (k1, m1, m2) == (2, 15.0, 25.0) and se1 == pytest.approx(5.0)
+    assert paired_differences(runs, ("a", 0.1), ("b", 0.1), [100])[0][1] == 0.0  # success
+    table = markdown_paired(runs, [("b", 0.1), ("a", 0.1)], [100, 200], "return")
+    assert table.splitlines()[2:] == ["| 100 | +15.00 ± 5.00 |", "| 200 | +25.00 ± 5.00 |"]
+    with pytest.raises(ValueError, match="value"):
+        paired_differences(runs, ("a", 0.1), ("b", 0.1), [100], "regret")
 
 
 def test_committed_results_without_returns_still_load(tmp_path):

@@ -328,20 +328,27 @@ def run_through_ros(spec: ExperimentSpec, out: Path, quiet: bool) -> ExperimentR
 
 
 # ------------------------------------------------------------------------------------- main
-def print_table(result: ExperimentResult) -> None:
-    """Success (mean ± std) at every evaluation point of every curve."""
+def print_table(result: ExperimentResult, goal: bool = True) -> None:
+    """Success (mean ± std) at every evaluation point of every curve, and returns if reported.
+
+    ``goal``: whether the world has terminal states; without them success is 0 whatever the
+    learner does, so only the returns are printed.
+    """
     summary = result.summary()
-    print(
-        f"\n{summary['world']}: POMDP optimum {summary['oracle']['pomdp']:.3f}, MDP bound "
-        f"{summary['oracle']['mdp']:.3f}"
-    )
+    o = result.oracle
+    if goal:
+        print(f"\n{summary['world']}: POMDP optimum {o['pomdp']:.3f}, MDP bound {o['mdp']:.3f}")
+    else:
+        print(f"\n{summary['world']}: judged by return (no terminal state)")
     for c in summary["curves"]:
         eps = "" if c["epsilon"] is None else f" eps={c['epsilon']:g}"
-        cells = "  ".join(
-            f"{n}:{m:.3f}±{s:.3f}"
-            for n, m, s in zip(c["trajectories"], c["mean"], c["std"], strict=True)
-        )
-        print(f"  {c['mode']}{eps} ({c['runs']} runs, {c['seconds_per_run']:.1f} s/run): {cells}")
+        head = f"  {c['mode']}{eps} ({c['runs']} runs, {c['seconds_per_run']:.1f} s/run):"
+        if goal:
+            cells = "  ".join(
+                f"{n}:{m:.3f}±{s:.3f}"
+                for n, m, s in zip(c["trajectories"], c["mean"], c["std"], strict=True)
+            )
+            print(f"{head} {cells}")
         if "return_mean" in c:
             rets = "  ".join(
                 f"{n}:{m:.3f}±{s:.3f}"
@@ -349,8 +356,8 @@ def print_table(result: ExperimentResult) -> None:
                     c["trajectories"], c["return_mean"], c["return_std"], strict=True
                 )
             )
-            print(f"    return per episode (undiscounted, mean ± std over runs): {rets}")
-    o = result.oracle
+            lead = "   " if goal else head
+            print(f"{lead} return per episode (undiscounted, mean ± std over runs): {rets}")
     if "random" in o:
         exact = "optimum" if o.get("pomdp_exact", True) else "lower bound (PBVI)"
         print(
@@ -499,15 +506,20 @@ def main(argv: list[str] | None = None) -> int:
                 {top // 3, 2 * top // 3, top} & {n for c in curves for n in c["trajectories"]}
             )
             plot_epsilon_sweep(out / "epsilon.png", curves, result.oracle, at, title)
-    print_table(result)
-    table = markdown_table(result.summary())
-    if not goal_world(spec.world):
-        table += "\n\nReturn per episode:\n\n" + markdown_returns(result.summary(), result.oracle)
+    # a world without a goal is judged by return alone: its success is 0 whatever is done
+    goal = goal_world(spec.world)
+    print_table(result, goal)
+    table = (
+        markdown_table(result.summary())
+        if goal
+        else "Return per episode:\n\n" + markdown_returns(result.summary(), result.oracle)
+    )
     if len(spec.curves) > 1:  # differences to the first curve, paired by run (same seeds)
         top = max(max(c["trajectories"]) for c in result.summary()["curves"])
         at = list(range(100, top + 1, 100)) or [top]
-        table += "\n\nPaired by run, mean ± standard error:\n\n"
-        table += markdown_paired(result.runs, spec.curves, at)
+        table += "\n\nPaired by run, mean ± standard error"
+        table += ":\n\n" if goal else " (return per episode):\n\n"
+        table += markdown_paired(result.runs, spec.curves, at, "success" if goal else "return")
     if runtime is not None:
         text = markdown_runtime(runtime)
         m = runtime.get("machine")

@@ -385,10 +385,21 @@ def markdown_returns(summary: dict, oracle: dict, at: Sequence[int] | None = Non
     return "\n".join(lines)
 
 
+def _measure(r: RunResult, value: str) -> dict[int, float]:
+    """``{trajectories: value}`` of a run: its success, or its mean return per episode."""
+    if value == "success":
+        return dict(r.points)
+    if value == "return":
+        if not r.returns:
+            return {}
+        return {int(n): float(ret[0]) for (n, _), ret in zip(r.points, r.returns, strict=True)}
+    raise ValueError(f"value must be 'success' or 'return', got {value!r}")
+
+
 def paired_differences(
-    runs: Iterable[RunResult], a: tuple, b: tuple, at: Sequence[int]
+    runs: Iterable[RunResult], a: tuple, b: tuple, at: Sequence[int], value: str = "success"
 ) -> list[tuple[int, float, float, int]]:
-    """Success of curve ``a`` minus curve ``b``, run by run, at the given trajectory counts.
+    """Success (or return) of curve ``a`` minus curve ``b``, run by run, at trajectory counts.
 
     Run ``r`` of every curve of an experiment starts from the same seed (the same first
     batch), so the paired difference has a much smaller spread than the two curves.
@@ -400,6 +411,9 @@ def paired_differences(
         The two curves.
     at : sequence of int
         Trajectory counts.
+    value : {"success", "return"}, default="success"
+        What is compared: the success rate, or the mean undiscounted return per episode
+        (a run without returns has no pair).
 
     Returns
     -------
@@ -410,7 +424,7 @@ def paired_differences(
     """
     by_curve: dict[tuple, dict[int, dict[int, float]]] = {}
     for r in runs:
-        by_curve.setdefault((r.method, r.epsilon), {})[r.run] = dict(r.points)
+        by_curve.setdefault((r.method, r.epsilon), {})[r.run] = _measure(r, value)
     ra, rb = by_curve.get(tuple(a), {}), by_curve.get(tuple(b), {})
     out = []
     for n in at:
@@ -422,8 +436,13 @@ def paired_differences(
     return out
 
 
-def markdown_paired(runs: Sequence[RunResult], curves: Sequence, at: Sequence[int]) -> str:
-    """Markdown table of every curve minus the first, paired by run (mean ± standard error)."""
+def markdown_paired(
+    runs: Sequence[RunResult], curves: Sequence, at: Sequence[int], value: str = "success"
+) -> str:
+    """Markdown table of every curve minus the first, paired by run (mean ± standard error).
+
+    ``value``: what is compared (:func:`paired_differences`); returns get two decimals.
+    """
     curves = [tuple(c) for c in curves]
 
     def name(c: tuple) -> str:
@@ -435,8 +454,9 @@ def markdown_paired(runs: Sequence[RunResult], curves: Sequence, at: Sequence[in
         "| trajectories | " + " | ".join(f"{name(c)} − {name(first)}" for c in cols) + " |",
         "|---" * (len(cols) + 1) + "|",
     ]
-    diffs = [paired_differences(runs, c, first, at) for c in cols]
+    diffs = [paired_differences(runs, c, first, at, value) for c in cols]
+    digits = 3 if value == "success" else 2
     for i, n in enumerate(at):
-        cells = [f"{d[i][1]:+.3f} ± {d[i][2]:.3f}" if d[i][3] else "" for d in diffs]
+        cells = [f"{d[i][1]:+.{digits}f} ± {d[i][2]:.{digits}f}" if d[i][3] else "" for d in diffs]
         lines.append(f"| {n} | " + " | ".join(cells) + " |")
     return "\n".join(lines)

@@ -72,3 +72,16 @@ def test_a_learner_parameter_at_the_top_of_the_options_is_refused(tmp_path, caps
     with pytest.raises(ValueError, match='"learner"'):
         run_many(["gw25"], [("adaptive", 0.2)], tmp_path / "b", budget=10, eval_every=10,
                  runs=1, options={"rank": 3})  # fmt: skip
+
+
+def test_one_curve_has_no_paired_table():
+    from gdpsr_agent.lab.many_worlds import summary_table
+    from gdpsr_agent.lab.registry import RunResult
+
+    summary = {"oracle": {"pomdp": 0.5},
+               "curves": [{"mode": "suffix", "epsilon": 0.1, "trajectories": [10],
+                           "mean": [0.25]}]}  # fmt: skip
+    runs = [RunResult("w", "suffix", 0.1, 0, 0, [(10, 0.25)], [0.0], 1.0)]
+    table = summary_table({"w": {"summary": summary, "runs": runs}}, [("suffix", 0.1)], [10])
+    assert table.splitlines()[-1] == "| mean fraction of the optimum | 1 | 0.500 |"
+    assert "trajectories" not in table

@@ -107,6 +107,8 @@ def summary_table(results: dict[str, dict], curves: Sequence, at: Sequence[int])
         f = np.array(fractions[c])
         mean_cells += [f"{np.nanmean(f[:, j]):.3f}" for j in range(len(at))]
     lines.append("| mean fraction of the optimum | 1 | " + " | ".join(mean_cells) + " |")
+    if len(curves) < 2:
+        return "\n".join(lines)  # nothing to pair
     # paired by (world, run): run i of every curve on a world shares its seed
     points: dict[tuple, dict[tuple, dict[int, float]]] = {c: {} for c in curves}
     for world, entry in results.items():

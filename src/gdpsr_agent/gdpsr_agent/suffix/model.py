@@ -42,6 +42,16 @@ def positive_int(value, name: str) -> int:
     return int(value)
 
 
+def _doubled(rows: np.ndarray) -> np.ndarray:
+    """``rows`` followed by as many rows of zeros.
+
+    The zeros are ``np.zeros`` pages, mapped lazily: the unused half costs no memory.
+    """
+    grown = np.zeros((2 * rows.shape[0], *rows.shape[1:]))
+    grown[: rows.shape[0]] = rows
+    return grown
+
+
 class SuffixModel:
     """Variable-order Markov model of outcomes given action-outcome histories.
 
@@ -140,12 +150,8 @@ class SuffixModel:
         if i is None:
             i = len(self.keys_)
             if i == self._counts.shape[0]:  # grow by doubling: amortised O(1) per node
-                # np.zeros maps untouched pages lazily: the unused half costs no memory
-                for name in ("_counts", "_rewards"):
-                    old = getattr(self, name)
-                    grown = np.zeros((2 * old.shape[0], *old.shape[1:]))
-                    grown[: old.shape[0]] = old
-                    setattr(self, name, grown)
+                self._counts = _doubled(self._counts)
+                self._rewards = _doubled(self._rewards)
             self.index_[key] = i
             self.keys_.append(key)
         return i

@@ -161,17 +161,15 @@ def encode_filter_state(
     b = np.ascontiguousarray(state, dtype="<f8").ravel()
     q = np.ascontiguousarray(q_values, dtype="<f8").ravel()
     try:
+        # offsets count from the end of the encapsulation header: the head ends at 28, so
+        # the state's doubles start after 4 bytes of padding; after them and the q-values'
+        # length the offset is 4 mod 8 again (at 32, aligned, when the state is empty)
         parts = [_FILTER_HEAD.pack(CDR_LE, sec, nanosec, 1, episode_id, step, b.size)]
-        at = _FILTER_HEAD.size - 4  # offsets count from the end of the encapsulation header
         if b.size:
-            parts += [_PAD4, b.tobytes()]  # at is 28: 4 bytes to the doubles' alignment
-            at += 4 + 8 * b.size
+            parts += [_PAD4, b.tobytes()]
         parts.append(_FILTER_LENGTH.pack(q.size))
-        at += 4
         if q.size:
-            if at % 8:
-                parts.append(_PAD4)
-            parts.append(q.tobytes())
+            parts += [_PAD4, q.tobytes()] if b.size else [q.tobytes()]
         parts.append(_FILTER_TAIL.pack(action, bool(greedy), iteration))
     except struct.error as exc:
         raise ValueError(f"FilterState field out of range: {exc}") from exc

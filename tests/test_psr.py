@@ -207,6 +207,21 @@ def test_the_behaviour_follows_the_guide_and_the_greedy_policy_the_psr():
     assert np.array_equal(back.values(state[0], 2), policy.values(state, 2))
 
 
+def test_the_guide_replans_at_every_batch_as_the_suffix_learner_does():
+    from gdpsr_agent.suffix.learner import SuffixLearner
+
+    data = random_data(GW25, 130, 6)
+    guided = PSRLearner(4, 16, rank=6, points=30, refit_growth=0.5, explore="suffix")
+    guided.partial_fit(data[:100]).partial_fit(data[100:])
+    assert guided.estimated_at_ == 100  # too little new data for a new PSR estimate
+    window = SuffixLearner(4, 16).partial_fit(data)
+    guide = guided.installed_policy().guide
+    assert guide.contexts == window.installed_policy().contexts
+    assert np.array_equal(guide.plan.q, window.plan_.q)
+    # the behaviour acts on contexts counted after the last estimate (their plan exists)
+    assert len(guided.sample(GW25, 30, np.random.default_rng(0))) == 30
+
+
 def test_a_weight_counts_a_trajectory_that_many_times():
     data = random_data(GW25, 12, 3)
     once = SuffixModel(4, 16, max_depth=5).fit(data + data[:4] + data[:4])

@@ -199,10 +199,21 @@ class PSRLearner(Learner):
 
     def _replan(self) -> dict[str, float]:
         learned = self.trajectories_[: self.n_learned_]  # (a restored learner has pending ones)
+        self._plan_window()
         if self.is_planned and len(learned) < (1.0 + self.refit_growth) * self.estimated_at_:
             return {}  # too little new data: the model and its plan stay (``refit_growth``)
         self._estimate(learned)
         return {}
+
+    def _plan_window(self) -> None:
+        """The guide's plan on every count, as the suffix learner replans at every batch.
+
+        Cheap (exact value iteration on a depth-3 window); kept in step with ``window_``,
+        whose states are those of the guide's policy.
+        """
+        if self.explore == "suffix" and self.window_.n_trajectories_:
+            horizon = max(int(self.window_.max_length_), 1)
+            self.window_plan_ = plan_values(self.window_, horizon, gamma=float(self.gamma))
 
     def _estimate(self, learned: list[Trajectory]) -> None:
         """The PSR of the counts (``learned`` counted), its plan, and the guide's."""
@@ -214,8 +225,6 @@ class PSRLearner(Learner):
         self.model_, self.plan_, self.n_points_, self.n_faults_ = self._solve(
             self.counts_, tests, data, horizon
         )
-        if self.explore == "suffix":
-            self.window_plan_ = plan_values(self.window_, horizon, gamma=float(self.gamma))
         if self.replicas_:  # this estimate's replicate, in turn
             replica = self.replicas_[int(self.n_estimates_) % len(self.replicas_)]
             self.guide_ = None
@@ -318,3 +327,5 @@ class PSRLearner(Learner):
             self.n_estimates_ -= 1
             self._estimate(learned[:first])
         self._count(learned[first:], first)
+        if self.n_plans_ > 0:
+            self._plan_window()

@@ -8,6 +8,7 @@ import pytest
 from gdpsr_agent.acting.episodes import ZeroStates, run_episodes, success_rate
 from gdpsr_agent.acting.policies import GreedyPolicy, UniformRandomPolicy
 from gdpsr_agent.lab.model_quality import diagnose
+from gdpsr_agent.lab.psr_gap import exact_psr
 from gdpsr_agent.loop import run_learning
 from gdpsr_agent.psr.learner import PSRLearner, outcomes_of
 from gdpsr_agent.psr.model import PredictiveState, spectral_psr
@@ -45,19 +46,6 @@ def test_the_psr_of_600_random_trajectories_is_a_valid_model():
     # the paper's TPSR on the same data is far from it (EXPERIMENTS.md: TV 0.483, mass 0.12)
 
 
-def exact_psr(world) -> PredictiveState:
-    """The POMDP itself as a PSR over outcomes, in belief coordinates."""
-    T, Z, R = (np.asarray(x, dtype=float) for x in (world.T, world.Z, world.R))
-    terminal = np.asarray(world.terminal)
-    joint = np.einsum("ast,ato->aots", T, Z)  # B[a, o][s', s]
-    B = np.concatenate(
-        [joint * ~terminal[None, None, :, None], joint * terminal[None, None, :, None]], axis=1
-    )
-    r = np.einsum("ast,ato,asto->as", T, Z, R)
-    n_s = T.shape[1]
-    return PredictiveState(np.asarray(world.start, float), np.ones(n_s), B, r, np.ones(1))
-
-
 @pytest.mark.slow
 def test_point_based_value_iteration_on_the_true_model_is_near_the_optimum():
     """The planner, checked on the exact model: GW-25's POMDP optimum is 0.768."""
@@ -87,6 +75,49 @@ def test_the_operators_are_the_dense_regression():
     dense = np.einsum("hayi,hj->ayij", coef[..., None] * S[succ], Bh) @ Ginv
     np.testing.assert_allclose(_operators(Bh, S, succ, coef, Ginv), dense, rtol=1e-10,
                                atol=1e-12)  # fmt: skip
+
+
+def test_the_likelihood_gradient_is_the_numerical_one():
+    from gdpsr_agent.psr.model import outcome_nll
+
+    rng = np.random.default_rng(5)
+    n_a, n_y, k = 2, 3, 4
+    params = [rng.random(k), rng.random((n_a, n_y, k, k)) * 0.3, rng.random(k)]
+    actions, outcomes = rng.integers(0, n_a, (5, 6)), rng.integers(0, n_y, (5, 6))
+    lengths = np.array([6, 1, 3, 6, 4])
+    _, *grads = outcome_nll(*params, actions, outcomes, lengths)
+    for x, grad in zip(params, grads, strict=True):
+        numeric = np.zeros_like(x)
+        for i in np.ndindex(x.shape):
+            old = x[i]
+            x[i] = old + 1e-6
+            up = outcome_nll(*params, actions, outcomes, lengths)[0]
+            x[i] = old - 1e-6
+            down = outcome_nll(*params, actions, outcomes, lengths)[0]
+            x[i] = old
+            numeric[i] = (up - down) / 2e-6
+        np.testing.assert_allclose(grad, numeric, atol=1e-7)
+    # a linear model can predict negative values: the loss stays a log-loss (at least 0)
+    signed = [rng.normal(size=k), rng.normal(size=(n_a, n_y, k, k)), rng.normal(size=k)]
+    assert outcome_nll(*signed, actions, outcomes, lengths)[0] >= 0
+
+
+def test_refinement_lowers_the_training_loss_and_is_planned_on():
+    from gdpsr_agent.psr.model import outcome_nll, refine
+
+    data = random_data(GW25, 60, 8)
+    actions, observations, lengths, last = outcomes_of(data)
+    outcomes = observations + 16 * last
+    spectral = spectral_psr(SuffixModel(4, 16, max_depth=16).fit(data), 8)
+    refined = refine(spectral, actions, outcomes, lengths, steps=10)
+    before = outcome_nll(spectral.b1, spectral.B, spectral.b_inf, actions, outcomes, lengths)
+    after = outcome_nll(refined.b1, refined.B, refined.b_inf, actions, outcomes, lengths)
+    assert after[0] < before[0]
+    assert np.array_equal(refined.r, spectral.r)
+    learner = PSRLearner(4, 16, rank=8, points=30, refine_steps=3).partial_fit(data)
+    plain = PSRLearner(4, 16, rank=8, points=30).partial_fit(data)
+    assert not np.allclose(learner.model_.B, plain.model_.B)
+    np.testing.assert_allclose(learner.model_.r, plain.model_.r)
 
 
 def test_the_filter_keeps_the_state_on_a_fault():
@@ -304,3 +335,19 @@ def test_the_psr_is_estimated_again_once_the_data_has_grown_enough(tmp_path):
     every = PSRLearner(4, 16, rank=6, points=30, refit_growth=0.0).partial_fit(data[:100])
     every.partial_fit(data[100:140])
     assert every.estimated_at_ == 140
+
+
+@pytest.mark.slow
+def test_the_gap_study_plans_each_learners_data_three_ways(capsys):
+    from gdpsr_agent.lab.psr_gap import gap_run, main
+
+    rows = gap_run("gw25", 0, 40, 60)
+    assert [r["data"] for r in rows] == ["psr", "suffix"]
+    for row in rows:
+        assert row["goals"] <= 40 and all(0 <= row[k] <= 1 for k in ("psr", "suffix", "exact"))
+        # the true model planned on the data's own points is near the optimum (0.768)
+        assert row["exact"] >= 0.5
+    assert gap_run("gw25", 0, 40, 60) == rows  # seeded: the same run again
+    assert main(["--runs", "1", "--budget", "20", "--episodes", "10"]) == 0
+    out = capsys.readouterr().out
+    assert "| psr: mean |" in out and "| suffix: mean |" in out

@@ -45,6 +45,8 @@
                          # (bootstrap) or a suffix model's (suffix)
     psr_replicates: 4    # bootstrap replicates counted beside (explore: bootstrap)
     psr_refit_growth: 0.1  # re-estimate once the data has grown by this fraction
+    psr_refine_steps: 0  # likelihood steps from the spectral estimate (0: none)
+    psr_refine_rate: 0.0001  # their Adam step size
     # paper's learner (preset paper)
     max_history: 6       # L_H
     max_test: 4          # L_T

@@ -19,7 +19,13 @@ from typing import Any
 import numpy as np
 
 from gdpsr_agent.learner import Learner, Param
-from gdpsr_agent.psr.model import PredictiveState, frequent_tests, heldout_loglik, spectral_psr
+from gdpsr_agent.psr.model import (
+    PredictiveState,
+    frequent_tests,
+    heldout_loglik,
+    refine,
+    spectral_psr,
+)
 from gdpsr_agent.psr.planner import AlphaPlan, GuidedPSRPolicy, PSRPolicy, PSRStates, plan_alpha
 from gdpsr_agent.suffix.learner import SuffixLearner
 from gdpsr_agent.suffix.model import SuffixModel
@@ -111,6 +117,11 @@ class PSRLearner(Learner):
               "counts take every batch at once. An estimate costs time linear in the data, "
               "so the whole run's cost stays linear too.", float, low=0.0, high=10.0,
               agent="psr_refit_growth"),
+        Param("refine_steps", 0, "Adam steps on the outcomes' log-likelihood from the "
+              "spectral estimate, through the filter (0: none; it overfits, EXPERIMENTS.md).",
+              int, low=0, high=10_000, agent="psr_refine_steps"),
+        Param("refine_rate", 1e-4, "Step size of those Adam steps.", float, low=0.0,
+              high=1.0, low_open=True, agent="psr_refine_rate"),
         Param("sticky", True, "Behaviour breaks exact ties towards the previous action (a "
               "persistent random walk where the plan knows nothing, e.g. before the first "
               "reward).", bool),
@@ -245,8 +256,11 @@ class PSRLearner(Learner):
         """
         model = spectral_psr(counts, int(self.rank_), tests)
         actions, observations, lengths, last = data
-        states, faults = model.filter_batch(actions, observations + last * self.n_observations,
-                                            lengths)  # fmt: skip
+        outcomes = observations + last * int(self.n_observations)
+        if self.refine_steps:
+            model = refine(model, actions, outcomes, lengths, int(self.refine_steps),
+                           float(self.refine_rate))  # fmt: skip
+        states, faults = model.filter_batch(actions, outcomes, lengths)
         visited = states[np.arange(states.shape[1])[None, :] <= lengths[:, None]]
         if visited.shape[0] > int(self.points):  # evenly spaced: deterministic, as the rest
             visited = visited[np.linspace(0, visited.shape[0] - 1, int(self.points)).astype(int)]

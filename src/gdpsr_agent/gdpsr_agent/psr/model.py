@@ -32,7 +32,14 @@ import numpy as np
 
 from gdpsr_agent.suffix.model import START, SuffixModel
 
-__all__ = ["PredictiveState", "frequent_tests", "heldout_loglik", "spectral_psr"]
+__all__ = [
+    "PredictiveState",
+    "frequent_tests",
+    "heldout_loglik",
+    "outcome_nll",
+    "refine",
+    "spectral_psr",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -280,3 +287,107 @@ def heldout_loglik(
     n_y = p.shape[1]
     pred = np.where(ok, p[rows, ys] / np.where(ok, total, 1.0), 1.0 / n_y)
     return float(np.mean(np.log((1.0 - smooth) * pred + smooth / n_y)))
+
+
+#: Predictions below this get no gradient: their log-loss is capped there and their step cuts the
+#: filter's chain rule (through ``1 / p`` the gradient of a whole trajectory would explode).
+NLL_FLOOR = 1e-3
+
+
+def outcome_nll(
+    b1: np.ndarray,
+    B: np.ndarray,
+    b_inf: np.ndarray,
+    actions: np.ndarray,
+    outcomes: np.ndarray,
+    lengths: np.ndarray,
+) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """Mean negative log-likelihood of the outcomes and its gradients in ``b1``, ``B``, ``b∞``.
+
+    Each step's prediction is ``b∞ᵀ B_ay b`` over the sum of the positive predictions of every
+    outcome of the action (a linear PSR can predict negative values; normalising by their
+    signed sum would let one outcome's probability exceed one), ``b`` the filtered state.
+    The gradient runs back through the filter ``b ← B_ay b / b∞ᵀ B_ay b`` (backpropagation
+    through time), cut at predictions below :data:`NLL_FLOOR`.
+    """
+    n, t_max = actions.shape
+    k = B.shape[2]
+    W = np.einsum("i,ayij->ayj", b_inf, B)  # (A, Y, k): b∞ᵀ B_ay
+    states = np.empty((n, t_max + 1, k))
+    states[:, 0] = b1
+    prob = np.full((n, t_max), np.inf)  # inf: no gradient through the step
+    norm = np.ones((n, t_max))
+    positive = np.zeros((n, t_max, B.shape[1]), dtype=bool)
+    live_all = np.arange(t_max)[None, :] < lengths[:, None]
+    total = 0.0
+    for t in range(t_max):
+        live = live_all[:, t]
+        a, y = np.where(live, actions[:, t], 0), np.where(live, outcomes[:, t], 0)
+        b = states[:, t]
+        u = np.einsum("nij,nj->ni", B[a, y], b)
+        raw = u @ b_inf
+        every = np.einsum("nyj,nj->ny", W[a], b)
+        positive[:, t] = every > 0
+        c = np.maximum((every * positive[:, t]).sum(axis=1), NLL_FLOOR)
+        p = np.maximum(raw, NLL_FLOOR)
+        prob[:, t] = np.where(raw > NLL_FLOOR, p, np.inf)
+        norm[:, t] = c
+        total += float(np.sum(np.where(live, np.log(c) - np.log(np.minimum(p, c)), 0.0)))
+        ok = live & (raw > 1e-12)  # the filter's own rule: a fault keeps the state
+        states[:, t + 1] = np.where(ok[:, None], u / np.where(ok, raw, 1.0)[:, None], b)
+    g_B, g_inf = np.zeros_like(B), np.zeros_like(b_inf)
+    g_W = np.zeros_like(W)
+    g = np.zeros((n, k))  # d loss / d state, carried back
+    for t in range(t_max - 1, -1, -1):
+        rows = np.flatnonzero(live_all[:, t])
+        if rows.size == 0:
+            continue
+        a, y = actions[rows, t], outcomes[rows, t]
+        b, after, g_after = states[rows, t], states[rows, t + 1], g[rows]
+        p, c, pos = prob[rows, t], norm[rows, t], positive[rows, t]
+        cut = ~np.isfinite(p)
+        p = np.where(cut, 1.0, p)
+        # loss -log p + log c, and the next state u / p with p = b∞ᵀ u, u = B_ay b
+        d_p = np.where(cut, 0.0, -(1.0 + np.einsum("nj,nj->n", g_after, after)) / p)
+        d_u = np.where(cut[:, None], 0.0, g_after / p[:, None] + d_p[:, None] * b_inf)
+        g_inf += (d_p[:, None] * after * p[:, None]).sum(axis=0)
+        np.add.at(g_B, (a, y), d_u[:, :, None] * b[:, None, :])
+        g_b = np.einsum("nij,ni->nj", B[a, y], d_u)
+        weight = pos / c[:, None]  # d log c / d (b∞ᵀ B_ay' b) for the positive outcomes
+        g_b += np.einsum("ny,nyj->nj", weight, W[a])
+        np.add.at(g_W, a, weight[:, :, None] * b[:, None, :])
+        g[rows] = g_b
+    g_B += b_inf[None, None, :, None] * g_W[:, :, None, :]  # W_ay = B_ayᵀ b∞
+    g_inf += np.einsum("ayij,ayj->i", B, g_W)
+    scale = 1.0 / max(int(live_all.sum()), 1)
+    return total * scale, g.sum(axis=0) * scale, g_B * scale, g_inf * scale
+
+
+def refine(
+    model: PredictiveState,
+    actions: np.ndarray,
+    outcomes: np.ndarray,
+    lengths: np.ndarray,
+    steps: int,
+    rate: float = 1e-4,
+) -> PredictiveState:
+    """``steps`` Adam steps on :func:`outcome_nll` from ``model`` (Jiang, Kulesza and Singh).
+
+    ``b1``, the operators and ``b∞`` move; the rewards ``r`` stay the spectral estimate's.
+    Deterministic. EXPERIMENTS.md (*Refinement by likelihood*) measures it: it overfits.
+    """
+    params = [model.b1.copy(), model.B.copy(), model.b_inf.copy()]
+    first = [np.zeros_like(x) for x in params]
+    second = [np.zeros_like(x) for x in params]
+    for step in range(1, int(steps) + 1):
+        _, *grads = outcome_nll(*params, actions, outcomes, lengths)
+        for x, m, v, grad in zip(params, first, second, grads, strict=True):
+            m *= 0.9
+            m += 0.1 * grad
+            v *= 0.999
+            v += 0.001 * grad * grad
+            x -= rate * (m / (1 - 0.9**step)) / (np.sqrt(v / (1 - 0.999**step)) + 1e-8)
+    b1, B, b_inf = params
+    return PredictiveState(
+        b1=b1, b_inf=b_inf, B=B, r=model.r, singular_values=model.singular_values
+    )

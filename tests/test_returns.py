@@ -245,6 +245,19 @@ def test_curves_of_a_reward_world_are_paired_by_return():
         paired_differences(runs, ("a", 0.1), ("b", 0.1), [100], "regret")
 
 
+def test_a_paired_table_has_a_row_only_where_the_curves_were_evaluated():
+    from gdpsr_agent.lab.results import paired_counts
+
+    def curves(*counts):
+        return [{"trajectories": list(c)} for c in counts]
+
+    # evaluated every 300: rows 300 and 600, not an empty row at every 100
+    assert paired_counts(curves([300, 600], [300, 600])) == [300, 600]
+    assert paired_counts(curves(range(10, 210, 10))) == [100, 200]
+    assert paired_counts(curves([100, 110], [100, 110])) == [100]
+    assert paired_counts(curves([50, 150], [50])) == [50, 150]  # none on the hundreds
+
+
 def test_committed_results_without_returns_still_load(tmp_path):
     path = tmp_path / "results.csv"
     path.write_text(

@@ -39,6 +39,7 @@ from gdpsr_agent.lab.results import (
     markdown_returns,
     markdown_table,
     oracle_values,
+    paired_counts,
     read_csv,
     reusable_runs,
     write_results,
@@ -515,8 +516,7 @@ def main(argv: list[str] | None = None) -> int:
         else "Return per episode:\n\n" + markdown_returns(result.summary(), result.oracle)
     )
     if len(spec.curves) > 1:  # differences to the first curve, paired by run (same seeds)
-        top = max(max(c["trajectories"]) for c in result.summary()["curves"])
-        at = list(range(100, top + 1, 100)) or [top]
+        at = paired_counts(result.summary()["curves"])
         table += "\n\nPaired by run, mean ± standard error"
         table += ":\n\n" if goal else " (return per episode):\n\n"
         table += markdown_paired(result.runs, spec.curves, at, "success" if goal else "return")

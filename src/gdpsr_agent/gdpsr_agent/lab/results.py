@@ -47,6 +47,7 @@ __all__ = [
     "markdown_returns",
     "markdown_table",
     "oracle_values",
+    "paired_counts",
     "paired_differences",
     "read_csv",
     "reusable_runs",
@@ -434,6 +435,16 @@ def paired_differences(
         se = float(d.std(ddof=1) / np.sqrt(d.size)) if d.size >= 2 else float("nan")
         out.append((int(n), float(d.mean()) if d.size else float("nan"), se, int(d.size)))
     return out
+
+
+def paired_counts(curves: Sequence[dict]) -> list[int]:
+    """The rows of a paired table: every hundredth trajectory that some curve was evaluated at.
+
+    ``curves``: a summary's curves (each with its ``trajectories``). Where no evaluation falls
+    on a multiple of 100, every evaluated count.
+    """
+    evaluated = sorted({int(n) for c in curves for n in c["trajectories"]})
+    return [n for n in evaluated if n % 100 == 0] or evaluated
 
 
 def markdown_paired(

@@ -7,14 +7,12 @@ import pytest
 
 from gdpsr_agent.acting.episodes import ZeroStates, run_episodes, success_rate
 from gdpsr_agent.acting.policies import GreedyPolicy, UniformRandomPolicy
-from gdpsr_agent.lab.model_quality import diagnose
-from gdpsr_agent.lab.psr_gap import exact_psr
+from gdpsr_agent.lab.model_quality import diagnose, exact_psr, observation_model
 from gdpsr_agent.loop import run_learning
 from gdpsr_agent.psr.learner import PSRLearner, outcomes_of
-from gdpsr_agent.psr.model import PredictiveState, spectral_psr
+from gdpsr_agent.psr.model import spectral_psr
 from gdpsr_agent.psr.planner import PSRPolicy, PSRStates, plan_alpha
 from gdpsr_agent.suffix.model import SuffixModel
-from gdpsr_agent.tpsr.model import TPSRModel
 from gdpsr_env.worlds import load_world
 
 GW25 = load_world("gw25")
@@ -24,19 +22,13 @@ def random_data(world, n, seed):
     return run_episodes(world, UniformRandomPolicy(), ZeroStates(world.n_actions), n, seed)
 
 
-def as_observation_model(psr: PredictiveState) -> TPSRModel:
-    """The PSR's predictions of observations (an outcome and its terminal twin summed)."""
-    n_o = psr.n_observations
-    return TPSRModel(psr.b1, psr.b_inf, psr.B[:, :n_o] + psr.B[:, n_o:])
-
-
 @pytest.mark.slow
 def test_the_psr_of_600_random_trajectories_is_a_valid_model():
     """The issue's validity target, on held-out data: TV <= 0.15, mean |mass - 1| <= 0.1."""
     train, test = random_data(GW25, 600, 0), random_data(GW25, 300, 1)
     counts = SuffixModel(4, 16, max_depth=16, smoothing=4.0).fit(train)
     psr = spectral_psr(counts, 20)
-    quality = diagnose(as_observation_model(psr), GW25, test)
+    quality = diagnose(observation_model(psr), GW25, test)
     assert quality.tv <= 0.15, quality
     actions, observations, lengths, last = outcomes_of(test)
     states, _ = psr.filter_batch(actions, observations + 16 * last, lengths)

@@ -15,7 +15,8 @@ recorded step ``t`` (history ``h_t``, action ``a``):
   ``(h_t, a)`` (a valid model gives 1 everywhere); ``neg_mass``: the share of negative mass;
 - ``faults``: filter faults per step.
 
-:func:`exact_model` writes a POMDP as a PSR in belief coordinates (``b1`` the start
+:func:`exact_model` (over observations; :func:`exact_psr` over outcomes) writes a POMDP as a
+PSR in belief coordinates (``b1`` the start
 distribution, ``B_ao[s', s] = T[a, s, s'] Z[a, s', o]``, ``b∞ = 1``): a model with every
 measure at its best, which is what the tests check the diagnostics against.
 ``python -m gdpsr_agent.lab.model_quality --world gw25`` prints the diagnostics of models
@@ -30,10 +31,18 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from gdpsr_agent.psr.model import PredictiveState
 from gdpsr_agent.tpsr.model import TPSRModel
 from gdpsr_agent.trajectory import Trajectory, pack
 
-__all__ = ["ModelQuality", "diagnose", "exact_model", "true_predictions"]
+__all__ = [
+    "ModelQuality",
+    "diagnose",
+    "exact_model",
+    "exact_psr",
+    "observation_model",
+    "true_predictions",
+]
 
 
 @dataclass(frozen=True)
@@ -58,12 +67,33 @@ class ModelQuality:
         )
 
 
+def exact_psr(pomdp) -> PredictiveState:
+    """The POMDP as a PSR over outcomes, in belief coordinates (the truth, for reference).
+
+    ``B[a, o][s', s] = T[a, s, s'] Z[a, s', o]`` for an outcome that goes on (``s'`` not
+    terminal) and the same into terminal states for its terminal twin ``o + |O|``; ``b∞ = 1``;
+    ``r[a, s]`` the expected reward of ``a`` in ``s``.
+    """
+    T, Z, R = (np.asarray(x, dtype=float) for x in (pomdp.T, pomdp.Z, pomdp.R))
+    terminal = np.asarray(pomdp.terminal, dtype=bool)
+    joint = np.einsum("ast,ato->aots", T, Z)  # [a, o][s', s]
+    B = np.concatenate(
+        [joint * ~terminal[None, None, :, None], joint * terminal[None, None, :, None]], axis=1
+    )
+    r = np.einsum("ast,ato,asto->as", T, Z, R)
+    n_s = T.shape[1]
+    return PredictiveState(np.asarray(pomdp.start, float), np.ones(n_s), B, r, np.ones(1))
+
+
+def observation_model(psr: PredictiveState) -> TPSRModel:
+    """A PSR over outcomes as one over observations (each outcome and its terminal twin summed)."""
+    n_o = psr.n_observations
+    return TPSRModel(b1=psr.b1, b_inf=psr.b_inf, B=psr.B[:, :n_o] + psr.B[:, n_o:])
+
+
 def exact_model(pomdp) -> TPSRModel:
     """The POMDP itself as a PSR whose state is the belief (exact predictions)."""
-    T, Z = np.asarray(pomdp.T, dtype=float), np.asarray(pomdp.Z, dtype=float)
-    # B[a, o, s', s] = T[a, s, s'] Z[a, s', o]
-    B = np.einsum("ast,ato->aots", T, Z)
-    return TPSRModel(b1=np.asarray(pomdp.start, dtype=float), b_inf=np.ones(T.shape[1]), B=B)
+    return observation_model(exact_psr(pomdp))
 
 
 def true_predictions(pomdp, actions, observations, lengths) -> np.ndarray:

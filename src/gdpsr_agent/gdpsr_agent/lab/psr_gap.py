@@ -4,12 +4,13 @@ For each run, the PSR learner and the suffix learner each gather their own data 
 lab's schedule: ε 0.1, batches of 10, the same seed for both). Then, on each learner's data,
 three policies are planned and their greedy success measured on the same fresh episodes:
 
-- ``psr``: the PSR learner fed that data in the loop's batches of 10 (so its rank choices
-  and estimates are the loop's: on its own data it is the learner as it ended), and its plan;
+- ``psr``: on its own data the PSR learner as it ended; on the suffix learner's, a PSR
+  learner fed that data in the loop's batches of 10 (so its rank choices and estimates are
+  the loop's), and its plan;
 - ``suffix``: the suffix learner's model and exact plan on the same data;
-- ``exact``: point-based value iteration on the *true* POMDP (:func:`exact_psr`) over the
-  data's own belief points (chosen as the PSR learner chooses its points), the ceiling of the
-  planner on that data.
+- ``exact``: point-based value iteration on the *true* POMDP
+  (:func:`~gdpsr_agent.lab.model_quality.exact_psr`) over the data's own belief points
+  (chosen as the PSR learner chooses its points), the ceiling of the planner on that data.
 
 The ``psr`` and ``suffix`` rows of one data set compare the models on equal data; the two data
 sets compare the behaviours that gathered them; ``exact`` against ``psr`` is what the model
@@ -25,41 +26,18 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from gdpsr_agent.psr.model import PredictiveState
-
-__all__ = ["exact_psr", "gap_run", "main"]
-
-
-def exact_psr(world) -> PredictiveState:
-    """A POMDP as a PSR over outcomes, in belief coordinates (the truth, for reference).
-
-    ``B[a, o][s', s] = T[a, s, s'] Z[a, s', o]`` for an outcome that goes on (``s'`` not
-    terminal) and the same into terminal states for its terminal twin ``o + |O|``; ``b∞ = 1``;
-    ``r[a, s]`` the expected reward of ``a`` in ``s``.
-    """
-    T, Z, R = (np.asarray(x, dtype=float) for x in (world.T, world.Z, world.R))
-    terminal = np.asarray(world.terminal, dtype=bool)
-    joint = np.einsum("ast,ato->aots", T, Z)  # [a, o][s', s]
-    B = np.concatenate(
-        [joint * ~terminal[None, None, :, None], joint * terminal[None, None, :, None]], axis=1
-    )
-    r = np.einsum("ast,ato,asto->as", T, Z, R)
-    n_s = T.shape[1]
-    return PredictiveState(np.asarray(world.start, float), np.ones(n_s), B, r, np.ones(1))
+__all__ = ["gap_run", "main"]
 
 
 def _exact_success(world, data, points: int, episodes: int, rng) -> float:
     from gdpsr_agent.acting.episodes import run_episodes, success_rate
     from gdpsr_agent.acting.policies import GreedyPolicy
-    from gdpsr_agent.psr.learner import outcomes_of
+    from gdpsr_agent.lab.model_quality import exact_psr
+    from gdpsr_agent.psr.learner import backup_points, outcomes_of
     from gdpsr_agent.psr.planner import PSRPolicy, PSRStates, plan_alpha
 
     model = exact_psr(world)
-    actions, observations, lengths, last = outcomes_of(data)
-    states, _ = model.filter_batch(actions, observations + last * world.n_observations, lengths)
-    visited = states[np.arange(states.shape[1])[None, :] <= lengths[:, None]]
-    if visited.shape[0] > points:  # as PSRLearner._solve chooses them
-        visited = visited[np.linspace(0, visited.shape[0] - 1, points).astype(int)]
+    visited, _ = backup_points(model, outcomes_of(data), points)  # as the PSR learner's
     plan = plan_alpha(model, visited, int(world.max_steps), gamma=0.95)
     policy = PSRStates(PSRPolicy(model, plan))
     return success_rate(run_episodes(world, GreedyPolicy(), policy, episodes, rng))
@@ -85,9 +63,11 @@ def gap_run(world_name: str, run: int, budget: int, episodes: int, seed: int = 0
             data = learner.trajectories_[: learner.n_learned_]
             # one evaluation stream per data set, the same for its three policies
             stream = np.random.SeedSequence([seed, run, 1])
-            psr = PSRLearner(n_a, n_o)
-            for i in range(0, len(data), 10):  # in the loop's batches: the same rank choices
-                psr.partial_fit(data[i : i + 10])
+            psr = learner
+            if name != "psr":  # fed in the loop's batches: the loop's rank choices and estimates
+                psr = PSRLearner(n_a, n_o)
+                for i in range(0, len(data), 10):
+                    psr.partial_fit(data[i : i + 10])
             row = {"run": run, "data": name, "goals": sum(bool(t.terminal) for t in data)}
             row["psr"] = psr.success_rate(world, episodes, np.random.default_rng(stream))
             suffix = SuffixLearner(n_a, n_o).partial_fit(data)

@@ -32,10 +32,27 @@ from gdpsr_agent.suffix.model import SuffixModel
 from gdpsr_agent.suffix.planner import SuffixPolicy, SuffixStates, plan_values
 from gdpsr_agent.trajectory import Trajectory, pack
 
-__all__ = ["RANKS", "PSRLearner", "outcomes_of"]
+__all__ = ["RANKS", "PSRLearner", "backup_points", "outcomes_of"]
 
 #: The ranks the held-out likelihood chooses among (``rank=0``).
 RANKS = (5, 10, 20, 30, 40)
+
+
+def backup_points(
+    model: PredictiveState, data: tuple[np.ndarray, ...], limit: int
+) -> tuple[np.ndarray, int]:
+    """At most ``limit`` states the data visit under ``model``, evenly spaced, and its faults.
+
+    ``data``: :func:`outcomes_of` the trajectories. Evenly spaced over every state before and
+    after each step, so the choice is deterministic.
+    """
+    actions, observations, lengths, last = data
+    outcomes = observations + last * model.n_observations
+    states, faults = model.filter_batch(actions, outcomes, lengths)
+    visited = states[np.arange(states.shape[1])[None, :] <= lengths[:, None]]
+    if visited.shape[0] > int(limit):
+        visited = visited[np.linspace(0, visited.shape[0] - 1, int(limit)).astype(int)]
+    return visited, int(faults)
 
 
 def outcomes_of(trajectories: list[Trajectory]) -> tuple[np.ndarray, ...]:
@@ -255,17 +272,14 @@ class PSRLearner(Learner):
         the number of points and the filter's faults.
         """
         model = spectral_psr(counts, int(self.rank_), tests)
-        actions, observations, lengths, last = data
-        outcomes = observations + last * int(self.n_observations)
         if self.refine_steps:
+            actions, observations, lengths, last = data
+            outcomes = observations + last * int(self.n_observations)
             model = refine(model, actions, outcomes, lengths, int(self.refine_steps),
                            float(self.refine_rate))  # fmt: skip
-        states, faults = model.filter_batch(actions, outcomes, lengths)
-        visited = states[np.arange(states.shape[1])[None, :] <= lengths[:, None]]
-        if visited.shape[0] > int(self.points):  # evenly spaced: deterministic, as the rest
-            visited = visited[np.linspace(0, visited.shape[0] - 1, int(self.points)).astype(int)]
+        visited, faults = backup_points(model, data, int(self.points))
         plan = plan_alpha(model, visited, horizon, gamma=float(self.gamma))
-        return model, plan, int(visited.shape[0]), int(faults)
+        return model, plan, int(visited.shape[0]), faults
 
     @property
     def is_planned(self) -> bool:

@@ -245,6 +245,70 @@ def test_the_guide_replans_at_every_batch_as_the_suffix_learner_does():
     assert len(guided.sample(GW25, 30, np.random.default_rng(0))) == 30
 
 
+def test_the_novelty_behaviour_is_the_psrs_where_the_data_was_and_the_guides_beyond(tmp_path):
+    from gdpsr_agent.psr.planner import GatedStates
+    from gdpsr_agent.storage.checkpoint import load_checkpoint, save_checkpoint
+    from gdpsr_agent.trajectory import pack
+
+    data = random_data(GW25, 60, 4)
+    learner = PSRLearner(4, 16, rank=6, points=40, explore="novelty", sticky=False)
+    policy = learner.partial_fit(data).installed_policy()
+    # along a trajectory of the data the behaviour acts on the PSR's own values
+    held = data[0]
+    state = policy.start()
+    for t in range(len(held)):
+        assert state[2] is not None
+        explored = policy.values(state, t, explore=True)
+        assert np.array_equal(explored, policy.psr.values(state[0], t))
+        state, _ = policy.step(state, held.actions[t], held.observations[t], False)
+    # from the first step the data never took, on the guide's (and greedily the PSR's)
+    index, state, path = learner.counts_.index_, policy.start(), (-1,)
+    steps = [(held.actions[0], held.observations[0]), (held.actions[1], held.observations[1])]
+    steps.append(
+        next(
+            (a, o)
+            for a in range(4)
+            for o in range(16)
+            if (*path, *(x * 32 + y for x, y in steps), a * 32 + o) not in index
+        )
+    )
+    steps.append((held.actions[2], held.observations[2]))  # fmt: skip
+    for t, (a, o) in enumerate(steps):
+        state, _ = policy.step(state, a, o, False)
+        assert (state[2] is None) == (t >= 2)
+    assert np.array_equal(policy.values(state, 4, explore=True),
+                          policy.guide.values(state[1], 4, explore=True))  # fmt: skip
+    assert np.array_equal(policy.values(state, 4), policy.psr.values(state[0], 4))
+    # the lab's lockstep episodes act on the same values as the node's one-episode policy
+    fresh = learner.sample(GW25, 8, np.random.default_rng(1))
+    lockstep = learner.episode_states(explore=True)
+    assert isinstance(lockstep, GatedStates)
+    acts, obs, _, lengths, _ = pack(fresh)
+    lockstep.start(len(fresh))
+    singles = [policy.start() for _ in fresh]
+    beyond = 0
+    for t in range(int(lengths.max())):
+        idx = np.flatnonzero(lengths > t)
+        q = lockstep.q_values(idx, t)
+        for row, i in enumerate(idx):
+            assert np.allclose(q[row], policy.values(singles[i], t, explore=True))
+            beyond += singles[i][2] is None
+            singles[i], _ = policy.step(singles[i], acts[i, t], obs[i, t], False)
+        lockstep.advance(idx, t + 1, acts, obs, np.zeros(len(fresh), dtype=bool))
+    assert beyond > 0  # the check covered both sides of the gate
+    # the policy is frozen: histories counted later are still beyond it
+    more = learner.partial_fit(fresh).installed_policy()
+    assert more.known_below > policy.known_below
+    new = next(tuple(k) for k in index if index[k] >= policy.known_below and k[0] == -1)
+    assert policy._held(new) is None and more._held(new) == new
+    # a checkpoint's learner gates on the same histories
+    save_checkpoint(tmp_path / "n", learner, learner.trajectories_)
+    loaded, _, _ = load_checkpoint(tmp_path / "n")
+    again = loaded.installed_policy()
+    assert again.known_below == more.known_below
+    assert again.known.index_ == more.known.index_
+
+
 def test_a_weight_counts_a_trajectory_that_many_times():
     data = random_data(GW25, 12, 3)
     once = SuffixModel(4, 16, max_depth=5).fit(data + data[:4] + data[:4])

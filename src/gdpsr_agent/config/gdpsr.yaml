@@ -42,7 +42,8 @@
     psr_max_test: 10     # longest test, in action-outcome pairs
     psr_points: 300      # most states the point-based backups run on
     psr_explore: psr     # behaviour on the PSR's values (psr), a bootstrap replicate's
-                         # (bootstrap) or a suffix model's (suffix)
+                         # (bootstrap), a suffix model's (suffix), or the PSR's where the
+                         # data has been and the suffix model's beyond (novelty)
     psr_replicates: 4    # bootstrap replicates counted beside (explore: bootstrap)
     psr_refit_growth: 0.1  # re-estimate once the data has grown by this fraction
     psr_refine_steps: 0  # likelihood steps from the spectral estimate (0: none)

@@ -26,7 +26,14 @@ from gdpsr_agent.psr.model import (
     refine,
     spectral_psr,
 )
-from gdpsr_agent.psr.planner import AlphaPlan, GuidedPSRPolicy, PSRPolicy, PSRStates, plan_alpha
+from gdpsr_agent.psr.planner import (
+    AlphaPlan,
+    GatedStates,
+    GuidedPSRPolicy,
+    PSRPolicy,
+    PSRStates,
+    plan_alpha,
+)
 from gdpsr_agent.suffix.learner import SuffixLearner
 from gdpsr_agent.suffix.model import SuffixModel
 from gdpsr_agent.suffix.planner import SuffixPolicy, SuffixStates, plan_values
@@ -123,10 +130,12 @@ class PSRLearner(Learner):
               "bootstrap (the plan of a PSR learned from a bootstrap replicate of the data, "
               "each trajectory counted a Poisson(1) number of times; a new replicate at each "
               "plan, in turn: a replicate that holds no reward plans nothing, and the "
-              "persistent walk goes on) or suffix (the plan of the suffix learner's window "
-              "model, counted beside: its values stay zero where it knows nothing). The greedy "
-              "policy is the PSR's either way.", str,
-              choices=("suffix", "psr", "bootstrap"), agent="psr_explore"),
+              "persistent walk goes on), suffix (the plan of the suffix learner's window "
+              "model, counted beside: its values stay zero where it knows nothing) or novelty "
+              "(the PSR's own values while the episode's history is one the data holds, the "
+              "window model's plan from its first step beyond). The greedy policy is the "
+              "PSR's either way.", str,
+              choices=("suffix", "psr", "bootstrap", "novelty"), agent="psr_explore"),
         Param("replicates", 4, "Bootstrap replicates counted beside (explore=bootstrap).",
               int, low=1, high=64, agent="psr_replicates"),
         Param("refit_growth", 0.1, "Re-estimate the PSR and re-solve its plan once the data "
@@ -214,7 +223,7 @@ class PSRLearner(Learner):
     def _count(self, batch: list[Trajectory], first: int) -> None:
         """Count ``batch``, trajectories ``first, first + 1, ...`` of the data."""
         self.counts_.partial_fit(batch)
-        if self.explore == "suffix":
+        if self._guided:
             self.window_.partial_fit(batch)
         if self.replicas_:
             weights = np.array([
@@ -233,13 +242,18 @@ class PSRLearner(Learner):
         self._estimate(learned)
         return {}
 
+    @property
+    def _guided(self) -> bool:
+        """Whether the behaviour acts on the window model's plan (somewhere)."""
+        return self.explore in ("suffix", "novelty")
+
     def _plan_window(self) -> None:
         """The guide's plan on every count, as the suffix learner replans at every batch.
 
         Cheap (exact value iteration on a depth-3 window); kept in step with ``window_``,
         whose states are those of the guide's policy.
         """
-        if self.explore == "suffix" and self.window_.n_trajectories_:
+        if self._guided and self.window_.n_trajectories_:
             horizon = max(int(self.window_.max_length_), 1)
             self.window_plan_ = plan_values(self.window_, horizon, gamma=float(self.gamma))
 
@@ -301,12 +315,15 @@ class PSRLearner(Learner):
                 self.model_, self.plan_, int(self.n_plans_), int(self.n_learned_),
                 bool(self.sticky),
             )  # fmt: skip
-            if self.explore == "suffix":
+            if self._guided:
                 guide = SuffixPolicy.from_plan(
                     self.window_, self.window_plan_, self.n_plans_, self.n_learned_,
                     bool(self.sticky),
                 )  # fmt: skip
-                policy = GuidedPSRPolicy(policy, guide)
+                gate = {}
+                if self.explore == "novelty":  # the counts' histories, as they are now
+                    gate = {"known": self.counts_, "known_below": self.counts_.n_nodes_}
+                policy = GuidedPSRPolicy(policy, guide, **gate)
             elif self.explore == "bootstrap":
                 guide = self.guide_ or SuffixPolicy.blank(
                     int(self.n_actions), int(self.n_observations), 1, bool(self.sticky)
@@ -315,13 +332,16 @@ class PSRLearner(Learner):
             self._policy = policy
         return policy
 
-    def episode_states(self, explore: bool = False) -> PSRStates | SuffixStates:
+    def episode_states(self, explore: bool = False) -> PSRStates | SuffixStates | GatedStates:
         """Filtered states of lockstep episodes (sticky ties while exploring)."""
         policy = self.installed_policy()
         if not self.is_planned:
             blank = policy or SuffixPolicy.blank(int(self.n_actions), int(self.n_observations), 1)
             return SuffixStates(blank, sticky=bool(self.sticky))
         if isinstance(policy, GuidedPSRPolicy):
+            if explore and policy.known is not None:
+                guide = SuffixStates(policy.guide, sticky=bool(self.sticky))
+                return GatedStates(policy, guide, sticky=bool(self.sticky))
             if explore and isinstance(policy.guide, PSRPolicy):
                 return PSRStates(policy.guide, sticky=bool(self.sticky))
             if explore:

@@ -22,8 +22,9 @@ import numpy as np
 
 from gdpsr_agent.acting.installed import InstalledPolicy, sticky_ties
 from gdpsr_agent.psr.model import PredictiveState
+from gdpsr_agent.suffix.model import START, SuffixModel
 
-__all__ = ["AlphaPlan", "GuidedPSRPolicy", "PSRPolicy", "PSRStates", "plan_alpha"]
+__all__ = ["AlphaPlan", "GatedStates", "GuidedPSRPolicy", "PSRPolicy", "PSRStates", "plan_alpha"]
 
 
 @dataclass(frozen=True)
@@ -163,12 +164,31 @@ class GuidedPSRPolicy(InstalledPolicy):
     The greedy values (evaluation, the runner, the snapshot) are the PSR's; the behaviour's
     (``explore=True``) are the guide's, a suffix-model plan whose values stay exactly zero where
     it knows nothing, so the persistent walk keeps exploring there (see EXPERIMENTS.md, *A
-    predictive state of the whole history*). The state is the pair (PSR state, guide context);
+    predictive state of the whole history*). With ``known`` the behaviour is gated instead: the
+    PSR's own values while the episode's history is one the data holds, the guide's from the
+    first step that leaves the data (its state there is the model's extrapolation). The state is
+    the triple (PSR state, guide context, the history's tokens or None once it left the data);
     its features are the PSR state.
+
+    Attributes
+    ----------
+    psr : PSRPolicy
+        The greedy part.
+    guide : InstalledPolicy
+        The behaviour's plan (beyond the data, with ``known``).
+    known : SuffixModel, optional
+        The counts of the data's histories (contexts of the start token and each
+        action-outcome pair, the last ``max_depth`` tokens); the data's are the nodes numbered
+        below ``known_below``, so that the learner can go on counting into the same model.
+    known_below : int
+        Nodes counted when the policy was frozen.
+
     """
 
     psr: PSRPolicy
     guide: InstalledPolicy
+    known: SuffixModel | None = None
+    known_below: int = 0
 
     @property
     def iteration(self) -> int:  # type: ignore[override]
@@ -196,21 +216,83 @@ class GuidedPSRPolicy(InstalledPolicy):
         return self.psr.n_observations
 
     def start(self) -> tuple:
-        """Both starts."""
-        return (self.psr.start(), self.guide.start())
+        """Both starts, and the start token's history."""
+        return (self.psr.start(), self.guide.start(), self.start_history())
+
+    def start_history(self) -> tuple | None:
+        """An episode's first history, or None when the data holds none (or without ``known``)."""
+        return self._held((START,))
+
+    def _held(self, history: tuple | None) -> tuple | None:
+        """``history`` if the data holds it (always None without ``known``)."""
+        if history is None or self.known is None:
+            return None
+        node = self.known.index_.get(history)
+        return history if node is not None and node < self.known_below else None
 
     def step(self, state: tuple, action: int, observation: int, terminal: bool):
-        """Both updates; a fault is the PSR filter's."""
+        """Both updates and the history's; a fault is the PSR filter's."""
         b, fault = self.psr.step(state[0], action, observation, terminal)
         context, _ = self.guide.step(state[1], action, observation, terminal)
-        return (b, context), fault
+        return (b, context, self.step_history(state[2], action, observation, terminal)), fault
+
+    def step_history(
+        self, history: tuple | None, action: int, observation: int, terminal: bool
+    ) -> tuple | None:
+        """The history after one more step, or None once it is not one the data holds."""
+        if history is None:
+            return None
+        counts = self.known
+        return self._held(counts.push(history, action, counts.outcome(observation, terminal)))
 
     def values(self, state: tuple, steps_taken: int, explore: bool = False) -> np.ndarray:
-        """The guide's values when exploring, else the PSR plan's."""
-        if explore:
+        """The guide's values when exploring (beyond the data, with ``known``), else the PSR's."""
+        if explore and state[2] is None:
             return self.guide.values(state[1], steps_taken, explore=True)
         return self.psr.values(state[0], steps_taken)
 
     def features(self, state: tuple) -> np.ndarray:
         """The PSR state."""
         return self.psr.features(state[0])
+
+
+class GatedStates:
+    """Lockstep episodes of a gated :class:`GuidedPSRPolicy`'s behaviour.
+
+    The PSR's values (``PSRStates``) while an episode's history is one the data holds, the
+    guide's (``guide_states``, tracking the guide's contexts) from its first step beyond.
+    """
+
+    def __init__(self, policy: GuidedPSRPolicy, guide_states, sticky: bool = False) -> None:
+        if policy.known is None:
+            raise ValueError("a gated behaviour needs the policy's known histories")
+        self.policy = policy
+        self.psr = PSRStates(policy.psr, sticky=sticky)
+        self.guide = guide_states
+        self.histories: list[tuple | None] = []
+
+    def start(self, n: int) -> None:
+        """Every episode starts at the start token, which the data holds once it holds any."""
+        self.psr.start(n)
+        self.guide.start(n)
+        self.histories = [self.policy.start_history()] * int(n)
+
+    def q_values(self, idx: np.ndarray, steps_taken: int) -> np.ndarray:
+        """The PSR's values where the history is held, the guide's elsewhere."""
+        held = np.fromiter((self.histories[i] is not None for i in idx), bool, len(idx))
+        q = self.guide.q_values(idx, steps_taken)
+        if held.any():
+            q[held] = self.psr.q_values(idx[held], steps_taken)
+        return q
+
+    def advance(self, idx, steps_taken, actions, observations, terminal) -> None:
+        """Both trackers one more step, and the histories still in the data."""
+        self.psr.advance(idx, steps_taken, actions, observations, terminal)
+        self.guide.advance(idx, steps_taken, actions, observations, terminal)
+        t = int(steps_taken) - 1
+        policy = self.policy
+        for i in idx:
+            if self.histories[i] is not None:
+                self.histories[i] = policy.step_history(
+                    self.histories[i], actions[i, t], observations[i, t], bool(terminal[i])
+                )

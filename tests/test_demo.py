@@ -98,3 +98,21 @@ def test_the_demo_runs_another_learner_than_the_presets(tmp_path, capsys):
     with pytest.raises(SystemExit) as info:
         parse_args(["--learner", "nope"])
     assert info.value.code == 2 and "unknown learner kind 'nope'" in capsys.readouterr().err
+
+    # the learner's own parameters, as the agent's -p NAME:=VALUE
+    args = parse_args(["--learner", "psr", "--set", "psr_explore=novelty", "--set", "psr_rank=20"])
+    write_params(tmp_path / "s.yaml", run_params(args, tmp_path))
+    agent = yaml.safe_load((tmp_path / "s.yaml").read_text())["/**/gdpsr_agent"]
+    assert agent["ros__parameters"]["psr_explore"] == "novelty"
+    assert agent["ros__parameters"]["psr_rank"] == 20
+    for bad, why in (
+        ("psr_explore=sideways", "must be one of"),
+        ("psr_rank", "not NAME=VALUE"),
+        ("max_depth=4", "not NAME=VALUE"),
+        ("epsilon=0.3", "not NAME=VALUE"),
+    ):
+        with pytest.raises(SystemExit) as info:
+            parse_args(["--learner", "psr", "--set", bad])
+        assert info.value.code == 2 and why in capsys.readouterr().err
+    # the preset's learner takes its own: the suffix learner's depth
+    assert parse_args(["--set", "max_depth=4"]).agent_params == {"max_depth": 4}

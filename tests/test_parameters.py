@@ -71,5 +71,8 @@ def test_bags_from_before_presets_relearn_with_the_papers_learner():
     assert bag_params({"params": {"rank": 3}}, [])["preset"] == "paper"
     assert bag_params({"params": {"preset": "default"}}, [])["preset"] == "default"
     assert bag_params({"params": {}}, ["preset=default", "max_depth=4"])["max_depth"] == 4
+    # another learner than the recorded one, with its own parameters
+    other = bag_params({"params": {"preset": "default"}}, ["learner=psr", "psr_rank=20"])
+    assert other["learner"] == "psr" and other["psr_rank"] == 20
     with pytest.raises(SystemExit, match="not NAME=VALUE"):
         bag_params({"params": {}}, ["bag_path=x"])

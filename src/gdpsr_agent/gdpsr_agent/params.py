@@ -31,6 +31,7 @@ __all__ = [
     "PRESET_DEFAULTS",
     "PRESET_LEARNERS",
     "agent_names",
+    "coerce",
     "learner_kwargs",
     "make_learner",
     "preset_of",
@@ -52,6 +53,19 @@ def _preset_defaults(kind: str) -> dict[str, Any]:
 PRESET_DEFAULTS: dict[str, dict[str, Any]] = {
     preset: _preset_defaults(kind) for preset, kind in PRESET_LEARNERS.items()
 }
+
+
+def coerce(value: str) -> Any:
+    """A command line's ``NAME=VALUE`` value: an int, a float, true / false, else the string.
+
+    The ``--set`` of ``scripts/experiment``, ``scripts/relearn`` and ``scripts/demo``.
+    """
+    for kind in (int, float):
+        try:
+            return kind(value)
+        except ValueError:
+            pass
+    return {"true": True, "false": False}.get(value.lower(), value)
 
 
 def agent_names(cls: type[Learner]) -> dict[str, str]:

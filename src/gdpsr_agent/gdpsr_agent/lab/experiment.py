@@ -159,7 +159,7 @@ def learner_overrides(items: list[str]) -> dict:
     A value is an int, a float, ``none`` (None) or else a string; an unknown name, or one that
     the experiment itself sets, exits with a message naming the allowed ones.
     """
-    from gdpsr_agent.lab.relearn import coerce
+    from gdpsr_agent.params import coerce
     from gdpsr_agent.tpsr.learner import GoalDirectedLearner
 
     allowed = sorted(set(GoalDirectedLearner(1, 1).get_params()) - set(_NOT_SETTABLE))

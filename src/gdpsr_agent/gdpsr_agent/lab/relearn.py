@@ -17,8 +17,8 @@ import sys
 import time
 from pathlib import Path
 
-from gdpsr_agent.learners import learner_class
-from gdpsr_agent.params import PRESET_DEFAULTS, PRESET_LEARNERS, agent_names, make_learner
+from gdpsr_agent.learners import learner_class, learner_kinds
+from gdpsr_agent.params import PRESET_DEFAULTS, agent_names, coerce, make_learner
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -52,8 +52,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         action="append",
         default=[],
         metavar="NAME=VALUE",
-        help="override an agent parameter, e.g. --set max_depth=4, or --set preset=paper "
-        "--set rank=4",
+        help="override an agent parameter, e.g. --set max_depth=4, --set preset=paper "
+        "--set rank=4, or another learner: --set learner=psr --set psr_explore=novelty",
     )
     p.add_argument(
         "--world", default=None, help="world to evaluate in (default: the one recorded in the bag)"
@@ -69,23 +69,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
-def coerce(value: str):
-    """``value`` as an int, else a float, else the string itself."""
-    for kind in (int, float):
-        try:
-            return kind(value)
-        except ValueError:
-            pass
-    return value
-
-
-#: Agent parameters --set accepts.
+#: Agent parameters --set accepts: every built-in learner's, and which learner.
 SETTABLE = sorted(
     {
-        *(n for kind in PRESET_LEARNERS.values() for n in agent_names(learner_class(kind))),
+        *(n for kind in learner_kinds() for n in agent_names(learner_class(kind))),
         "first_batch",
         "batch",
         "preset",
+        "learner",
     }
 )
 

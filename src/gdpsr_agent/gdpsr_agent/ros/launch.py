@@ -351,7 +351,7 @@ class Launch:
 _RUN_KEYS = ("world", "seed", "mode", "budget", "eval_every", "eval_episodes", "checkpoint_dir")
 _OPTIONAL_RUN_KEYS = (
     "preset", "epsilon", "fqi_iterations", "sync_learning", "first_batch", "bag_path",
-    "learner",
+    "learner", "agent_params",
 )  # fmt: skip
 
 
@@ -370,7 +370,7 @@ def write_params(path: Path, params: Mapping[str, Any]) -> None:
         preset's), ``learner`` (absent or empty: the preset's), ``sync_learning`` (default
         true: acting waits for each relearn),
         ``first_batch`` and ``bag_path`` (absent or empty: the agent's defaults; ``"off"``: no
-        recording).
+        recording), ``agent_params`` (more agent parameters, by name, e.g. the learner's).
 
     Raises
     ------
@@ -414,6 +414,7 @@ def write_params(path: Path, params: Mapping[str, Any]) -> None:
     }
     if params.get("first_batch"):
         conf["/**/gdpsr_agent"]["ros__parameters"]["first_batch"] = int(params["first_batch"])
+    conf["/**/gdpsr_agent"]["ros__parameters"].update(params.get("agent_params") or {})
     if params.get("bag_path"):  # default: <checkpoint_dir>/bag; "off": no recording
         conf["/**/gdpsr_agent"]["ros__parameters"]["bag_path"] = str(params["bag_path"])
     path.write_text(yaml.safe_dump(conf, sort_keys=False))

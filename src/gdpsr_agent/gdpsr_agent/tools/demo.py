@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from gdpsr_agent.figures import plot_learning_curve
-from gdpsr_agent.params import PRESET_DEFAULTS, PRESETS
+from gdpsr_agent.params import PRESET_DEFAULTS, PRESET_LEARNERS, PRESETS, agent_names, coerce
 from gdpsr_agent.ros.launch import ROOT, Launch, log_tail, write_params
 from gdpsr_agent.ros.status_client import StatusClient
 from gdpsr_agent.worlds import load_problem, oracle_values
@@ -53,6 +53,15 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="another learner than the preset's (the agent's -p learner:=KIND): suffix, tpsr, "
         "psr (the predictive-state learner), or module:Class of a plugin; the preset still "
         "sets epsilon and the first batch. Default: the preset's",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="an agent parameter of the learner (its -p NAME:=VALUE; an int, a float, "
+        "true / false or a string), "
+        "e.g. --learner psr --set psr_explore=novelty; repeatable",
     )
     p.add_argument(
         "--mode",
@@ -106,21 +115,42 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="give up after this many seconds (default 3600)",
     )
     args = p.parse_args(argv)
-    if args.learner:
-        from gdpsr_agent.learners import load_learner
+    from gdpsr_agent.learners import load_learner
 
-        try:
-            cls = load_learner(args.learner)
-        except (ValueError, ImportError, AttributeError) as error:
-            p.error(f"--learner {args.learner!r}: {error}")
-        args.learner_label = str(cls.label)
-    else:
-        args.learner_label = LEARNER_NAMES[args.preset]
+    try:
+        cls = load_learner(args.learner or PRESET_LEARNERS[args.preset])
+    except (ValueError, ImportError, AttributeError) as error:
+        p.error(f"--learner {args.learner!r}: {error}")
+    args.learner_label = str(cls.label) if args.learner else LEARNER_NAMES[args.preset]
+    args.agent_params = learner_settings(p, cls, args.set)
     if args.epsilon is None:
         args.epsilon = PRESET_DEFAULTS[args.preset]["epsilon"]
     if args.budget < 1 or not 0.0 <= args.epsilon <= 1.0:
         p.error("--budget must be >= 1 and --epsilon in [0, 1]")
     return args
+
+
+def learner_settings(p: argparse.ArgumentParser, cls: type, items: list[str]) -> dict:
+    """``--set NAME=VALUE`` items as agent parameters of ``cls`` (exit 2 on a bad one).
+
+    Only the learner's own parameters (those the run's options do not set already), each
+    value read by :func:`~gdpsr_agent.params.coerce`, then checked against the learner's table.
+    """
+    names = agent_names(cls)
+    taken = {"epsilon", "mode", "seed", "fqi_iterations"}  # the demo's own options
+    out = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or name not in names or name in taken:
+            allowed = ", ".join(sorted(set(names) - taken))
+            p.error(f"--set {item!r}: not NAME=VALUE of a parameter of {cls.__name__} "
+                    f"({allowed})")  # fmt: skip
+        value = coerce(text)
+        reason = cls.param(names[name]).check(value)
+        if reason:
+            p.error(f"--set {item!r}: {name} {reason}")
+        out[name] = value
+    return out
 
 
 #: What each preset's learner is, in the printout.
@@ -133,7 +163,7 @@ def run_params(args: argparse.Namespace, run_dir: Path) -> dict:
     The agent checkpoints (and records its bag) under ``run_dir``.
     """
     run = ("world", "seed", "preset", "mode", "epsilon", "budget", "eval_every", "eval_episodes")
-    keys = (*run, "fqi_iterations", "learner")
+    keys = (*run, "fqi_iterations", "learner", "agent_params")
     return {**{k: getattr(args, k, None) for k in keys}, "checkpoint_dir": run_dir}
 
 
@@ -218,7 +248,8 @@ def main(argv: list[str] | None = None) -> int:
     write_params(params, run_params(args, run_dir))
     print(
         f"gdpsr demo: world {args.world}, learner {args.learner_label} (preset "
-        f"{args.preset}), mode {args.mode}, epsilon {args.epsilon}, budget {args.budget} "
+        f"{args.preset}{''.join(f', {k} {v}' for k, v in args.agent_params.items())}), "
+        f"mode {args.mode}, epsilon {args.epsilon}, budget {args.budget} "
         f"trajectories, seed {args.seed}\noutput: {run_dir}",
         flush=True,
     )
@@ -294,6 +325,7 @@ def main(argv: list[str] | None = None) -> int:
             "world": str(args.world),
             "preset": args.preset,
             "learner": args.learner or None,
+            "learner_params": args.agent_params,
             "mode": args.mode,
             "epsilon": args.epsilon,
             "budget": args.budget,

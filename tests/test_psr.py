@@ -397,13 +397,61 @@ def test_the_psr_is_estimated_again_once_the_data_has_grown_enough(tmp_path):
 def test_the_gap_study_plans_each_learners_data_three_ways(capsys):
     from gdpsr_agent.lab.psr_gap import gap_run, main
 
-    rows = gap_run("gw25", 0, 40, 60)
-    assert [r["data"] for r in rows] == ["psr", "suffix"]
+    rows = gap_run("gw25", 0, 40, 60, at=(20, 40))
+    assert [(r["data"], r["trajectories"]) for r in rows] == [
+        ("psr", 20), ("psr", 40), ("suffix", 20), ("suffix", 40)
+    ]  # fmt: skip
+    keys = ("psr", "suffix", "deep", "gated", "exact")
     for row in rows:
-        assert row["goals"] <= 40 and all(0 <= row[k] <= 1 for k in ("psr", "suffix", "exact"))
+        assert row["goals"] <= row["trajectories"] and all(0 <= row[k] <= 1 for k in keys)
         # the true model planned on the data's own points is near the optimum (0.768)
         assert row["exact"] >= 0.5
-    assert gap_run("gw25", 0, 40, 60) == rows  # seeded: the same run again
-    assert main(["--runs", "1", "--budget", "20", "--episodes", "10"]) == 0
+    assert gap_run("gw25", 0, 40, 60, at=(20, 40)) == rows  # seeded: the same run again
+    assert gap_run("gw25", 0, 40, 60)[0]["trajectories"] == 40  # default: at the budget
+    assert main(["--runs", "2", "--budget", "20", "--episodes", "10", "--at", "10", "20"]) == 0
     out = capsys.readouterr().out
-    assert "| psr: mean |" in out and "| suffix: mean |" in out
+    assert "| psr: mean | 10 |" in out and "| suffix: mean | 20 |" in out
+    assert "suffix data, 20: suffix" in out
+    # more PSR parameters reach every PSR learner of the study; a bad one is refused
+    with pytest.raises(ValueError, match="rank"):  # it reaches the learners, who validate it
+        gap_run("gw25", 0, 20, 20, psr_options={"rank": -1})
+    for bad in ("{x", '{"nope": 1}', '{"epsilon": 0.3}', "[1]"):
+        with pytest.raises(SystemExit) as info:
+            main(["--psr", bad])
+        assert info.value.code == 2 and "--psr" in capsys.readouterr().err
+
+
+def test_the_gap_studys_policies_act_on_the_same_episodes():
+    """Each policy of a data set gets a new generator of one seed, so the same episodes."""
+    from gdpsr_agent.lab.psr_gap import gap_run
+    from gdpsr_agent.lab.registry import run_seed
+    from gdpsr_agent.loop import run_learning
+    from gdpsr_agent.suffix.learner import SuffixLearner
+    from gdpsr_env.worlds import load_world
+
+    world = load_world("gw25")
+    row = gap_run("gw25", 1, 30, 40)[1]  # the suffix learner's data
+    learner = SuffixLearner(world.n_actions, world.n_observations, epsilon=0.1)
+    run_learning(world, learner, 30, 30, first_batch=10, batch=10, seed=run_seed(0, 1))
+    data = learner.trajectories_[: learner.n_learned_]
+    again = SuffixLearner(world.n_actions, world.n_observations).partial_fit(data)
+    # the suffix policy was evaluated after the PSR's: on the same episodes all the same
+    assert row["suffix"] == again.success_rate(world, 40, np.random.default_rng([0, 1, 1, 30]))
+
+
+@pytest.mark.slow
+def test_the_likelihood_study_scores_every_held_out_step_once_per_model(capsys):
+    from gdpsr_agent.lab.psr_likelihood import likelihood_run, main
+
+    out = likelihood_run("gw25", 0, 40, ranks=(5, 10))
+    models = ("psr5", "psr10", "counts", "window")
+    steps = {m: sum(out.get(f"{m} {w}", (0.0, 0))[1] for w in ("held", "beyond")) for m in models}
+    assert len(set(steps.values())) == 1 and steps["counts"] > 0  # the same steps for each
+    # every held-out episode starts at the start token, which the fitted data holds
+    assert out["counts held"][1] >= 8 and out["counts beyond"][1] > 0
+    for total, n in out.values():
+        assert np.isfinite(total) and np.log(1e-3 / 32) * n <= total <= 0.0
+    assert likelihood_run("gw25", 0, 40, ranks=(5, 10)) == out  # seeded: the same run again
+    assert main(["--runs", "1", "--budget", "20", "--ranks", "5"]) == 0
+    table = capsys.readouterr().out
+    assert "| psr5 |" in table and "| window |" in table

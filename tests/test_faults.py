@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import signal
+from functools import partial
 
 import numpy as np
 import pytest
@@ -56,6 +57,32 @@ def in_order(small, big):
 
 def latest(box, predicate, timeout, what):
     return wait_for(lambda: next((m for m in reversed(box) if predicate(m)), None), timeout, what)
+
+
+def drop_mid_episode(env, box, seen, what, attempts=10):
+    """Freeze ``env`` mid-episode until the agent drops the partial episode; its status then.
+
+    A kill at a random moment can land between episodes (the agent relearning, or resetting),
+    where there is nothing to drop. So the env is frozen (SIGSTOP) just after the test has seen
+    it publish an observation that does not end its episode: the agent's next step then times
+    out and it drops the episode. If nothing is dropped within a few step timeouts the freeze
+    still came between episodes: the env runs on (SIGCONT) to the next such observation.
+    """
+
+    def under_way(since: int) -> bool:
+        """A new observation since ``since`` was seen, and it does not end its episode."""
+        last = seen[-1] if len(seen) > since else None
+        return last is not None and not (last.terminal or last.truncated)
+
+    for _ in range(attempts):
+        since = len(seen)
+        wait_for(partial(under_way, since), 60, f"an episode under way: {what}")
+        env.send_signal(signal.SIGSTOP)
+        try:
+            return latest(box, lambda s: s.n_dropped_episodes >= 1, 8, what)
+        except AssertionError:
+            env.send_signal(signal.SIGCONT)
+    raise AssertionError(f"no episode dropped after {attempts} freezes: {what}")
 
 
 def completed_episodes(msgs):
@@ -141,14 +168,11 @@ def test_env_killed_mid_episode_partial_dropped_resumes_counts_match(nodes, ros_
     )
     try:
         latest(box, lambda s: s.n_trajectories >= 5, 60, f"agent acting\n{nodes.log_of(agent)}")
+        s = drop_mid_episode(
+            env, box, seen, f"the partial episode dropped ({nodes.log_of(agent)})"
+        )
         nodes.stop(env, signal.SIGKILL)
         before = settled(seen)
-        s = latest(
-            box,
-            lambda s: s.n_dropped_episodes >= 1,
-            20,
-            f"the partial episode dropped\n{nodes.log_of(agent)}",
-        )
         n_at_kill = s.n_trajectories
         # The first env cannot publish its last count (SIGKILL): the agent's count at the drop
         # is the first env's completed episodes; the second env's own count must complete it.

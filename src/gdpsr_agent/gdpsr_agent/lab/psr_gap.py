@@ -102,19 +102,18 @@ def gap_run(
             run_learning(world, learner, budget, budget, first_batch=10, batch=10,
                          seed=run_seed(seed, run))  # fmt: skip
             data = learner.trajectories_[: learner.n_learned_]
-            fed, done = (
-                PSRLearner(n_a, n_o, **more),
-                0,
-            )  # the loop's batches: its ranks and estimates
+            fed = PSRLearner(n_a, n_o, **more)  # the loop's batches: its ranks and estimates
+            done = 0
             for n in at:
-                for i in range(done, n, 10):
-                    fed.partial_fit(data[i : min(i + 10, n)])
-                done = n
+                if name == "psr" and n == len(data):
+                    psr = learner  # on its own whole data, as the PSR learner ended
+                else:
+                    for i in range(done, n, 10):
+                        fed.partial_fit(data[i : min(i + 10, n)])
+                    psr, done = fed, n
                 # the same fresh episodes for every policy of one data set: a new generator of
                 # one seed for each (an evaluation spawns from its generator's seed sequence)
                 stream = [seed, run, 1, n]
-                # on its own data, as the PSR learner ended
-                psr = learner if name == "psr" and n == len(data) else fed
                 window = SuffixLearner(n_a, n_o).partial_fit(data[:n])
                 deep = SuffixLearner(
                     n_a, n_o, max_depth=int(psr.max_depth), smoothing=float(psr.smoothing)

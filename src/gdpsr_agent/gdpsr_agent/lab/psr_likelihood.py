@@ -11,8 +11,8 @@ trajectory as the PSR learner's rank rule does, fits on the rest:
 - ``window``: the suffix learner's depth-3 window;
 
 and scores every held-out step's outcome (log-probability, each prediction clipped at zero,
-renormalised and mixed with 10⁻³ of the uniform, as
-:func:`~gdpsr_agent.psr.model.heldout_loglik`), split by whether the fitted data holds the
+renormalised and mixed with 10⁻³ of the uniform:
+:func:`~gdpsr_agent.psr.model.outcome_logprobs`), split by whether the fitted data holds the
 step's whole history. ``python -m gdpsr_agent.lab.psr_likelihood --world gw25 --runs 4``
 prints the table (EXPERIMENTS.md, *The plan's part on identical data*).
 """
@@ -39,7 +39,7 @@ def likelihood_run(
     from gdpsr_agent.lab.registry import run_seed
     from gdpsr_agent.loop import run_learning
     from gdpsr_agent.psr.learner import PSRLearner, outcomes_of
-    from gdpsr_agent.psr.model import spectral_psr
+    from gdpsr_agent.psr.model import frequent_tests, outcome_logprobs, spectral_psr
     from gdpsr_agent.suffix.learner import SuffixLearner
     from gdpsr_agent.suffix.model import START, SuffixModel
     from gdpsr_env.worlds import load_world
@@ -58,13 +58,14 @@ def likelihood_run(
                              smoothing=float(reference.smoothing)).fit(fit)  # fmt: skip
         window = SuffixModel(n_a, n_o, max_depth=3, smoothing=float(reference.smoothing))
         window.fit(fit)
-        tests = reference._tests(fit)
+        tests = frequent_tests(fit, n_o, int(reference.tests), int(reference.max_test))
         actions, observations, lengths, last = outcomes_of(test)
         outcomes = observations + last * n_o
-        models = {f"psr{k}": spectral_psr(counts, int(k), tests) for k in ranks}
-        filtered = {
-            name: m.filter_batch(actions, outcomes, lengths)[0] for name, m in models.items()
-        }
+        logp = {
+            f"psr{k}": outcome_logprobs(spectral_psr(counts, int(k), tests), actions, outcomes,
+                                        lengths, SMOOTH)
+            for k in ranks
+        }  # fmt: skip
         p_counts, p_window = counts.predictions()[0], window.predictions()[0]
     n_y = p_counts.shape[2]
     sums: dict[str, list[float]] = {}
@@ -72,6 +73,7 @@ def likelihood_run(
     def score(key: str, p: float) -> None:
         sums.setdefault(key, []).append(np.log((1 - SMOOTH) * max(p, 0.0) + SMOOTH / n_y))
 
+    step = 0  # the steps of outcome_logprobs: trajectory by trajectory, each in order
     for i in range(len(test)):
         history, recent, held = (START,), (START,), True
         for t in range(int(lengths[i])):
@@ -79,10 +81,9 @@ def likelihood_run(
             node = counts.index_.get(history)
             held = held and node is not None and counts.counts_[node].sum() > 0
             where = "held" if held else "beyond"
-            for name, model in models.items():
-                raw = np.clip(model.predict(filtered[name][i, t][None])[0, a], 0.0, None)
-                total = raw.sum()
-                score(f"{name} {where}", raw[y] / total if total > 0 else 1.0 / n_y)
+            for name, values in logp.items():
+                sums.setdefault(f"{name} {where}", []).append(float(values[step]))
+            step += 1
             score(f"counts {where}", p_counts[counts.node(history), a, y])
             score(f"window {where}", p_window[window.node(recent), a, y])
             history, recent = counts.push(history, a, y), window.push(recent, a, y)

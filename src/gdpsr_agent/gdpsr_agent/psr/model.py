@@ -36,6 +36,7 @@ __all__ = [
     "PredictiveState",
     "frequent_tests",
     "heldout_loglik",
+    "outcome_logprobs",
     "outcome_nll",
     "refine",
     "spectral_psr",
@@ -263,17 +264,18 @@ def _operators(
     return B @ Ginv
 
 
-def heldout_loglik(
+def outcome_logprobs(
     model: PredictiveState,
     actions: np.ndarray,
     outcomes: np.ndarray,
     lengths: np.ndarray,
     smooth: float = 1e-3,
-) -> float:
-    """Mean log-probability of held-out outcomes, predicted before each step.
+) -> np.ndarray:
+    """Log-probability of every step's outcome, predicted before the step, filtered along.
 
     Each prediction is the model's, clipped at zero, renormalised over the outcomes and mixed
-    with ``smooth`` of the uniform distribution, so a wrong zero costs a finite amount.
+    with ``smooth`` of the uniform distribution, so a wrong zero costs a finite amount. The
+    steps come trajectory by trajectory, each in order.
     """
     states, _ = model.filter_batch(actions, outcomes, lengths)
     t_max = actions.shape[1]
@@ -286,7 +288,18 @@ def heldout_loglik(
     ok = np.isfinite(total) & (total > 0)
     n_y = p.shape[1]
     pred = np.where(ok, p[rows, ys] / np.where(ok, total, 1.0), 1.0 / n_y)
-    return float(np.mean(np.log((1.0 - smooth) * pred + smooth / n_y)))
+    return np.log((1.0 - smooth) * pred + smooth / n_y)
+
+
+def heldout_loglik(
+    model: PredictiveState,
+    actions: np.ndarray,
+    outcomes: np.ndarray,
+    lengths: np.ndarray,
+    smooth: float = 1e-3,
+) -> float:
+    """Mean log-probability of held-out outcomes (:func:`outcome_logprobs`)."""
+    return float(np.mean(outcome_logprobs(model, actions, outcomes, lengths, smooth)))
 
 
 #: Predictions below this get no gradient: their log-loss is capped there and their step cuts the
